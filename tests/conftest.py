@@ -1,0 +1,33 @@
+"""Shared test fixtures: one torch thread, and the reference data beside the repo."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+torch.set_num_threads(1)
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+ORCA_REFERENCE = SHARED / "reference" / "orca"
+EBCADRL_REFERENCE = SHARED / "reference" / "ebcadrl"
+
+
+def _require(path: Path) -> Path:
+    if not path.is_dir():
+        pytest.skip(f"reference data not found at {path} (expected ../shared beside the repo)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def orca_reference() -> Path:
+    """``../shared/reference/orca``: RVO2 trajectories."""
+    return _require(ORCA_REFERENCE)
+
+
+@pytest.fixture(scope="session")
+def ebcadrl_reference() -> Path:
+    """``../shared/reference/ebcadrl``: the authors' features, values and checkpoints."""
+    return _require(EBCADRL_REFERENCE)
