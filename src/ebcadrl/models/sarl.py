@@ -1,0 +1,136 @@
+"""SARL value network with social attentive pooling; EB-CADRL is SARL on the 17 typed features.
+
+Per entity row x_i (robot state + entity i, see ``features.py``)::
+
+    g_i = φ_g(x_i)                 mlp1, ReLU after every layer (the last one too)
+    h_i = ψ_h(g_i)                 mlp2, ReLU between layers only
+    g_m = masked mean of g_i over present entities
+    α_i = ψ_α([g_i, g_m])          attention → 1, ReLU between layers only
+    c   = Σ_i softmax(α)_i h_i     softmax over present entities
+    V   = f_v([robot state, c])    mlp3 → 1, ReLU between layers only
+
+Absent entities contribute exactly nothing. With no entity present, c = 0 (the empty weighted sum)
+and V = f_v([robot state, 0]), which is finite and still depends on the robot's state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from ebcadrl.models.features import (
+    ROBOT_FEATURES,
+    TYPED_ENTITY_FEATURES,
+    flatten_rows,
+    robot_state,
+    zero_absent,
+)
+
+
+def linear_stack(in_dim: int, widths: Sequence[int]) -> nn.ModuleList:
+    """Linear layers ``in_dim → widths[0] → … → widths[-1]``; the caller applies the activations."""
+    dims = [int(in_dim), *(int(w) for w in widths)]
+    if len(dims) < 2 or any(d <= 0 for d in dims):
+        raise ValueError(f"layer widths must be a non-empty list of positive ints, got {list(widths)}")
+    return nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:], strict=True))
+
+
+def run_mlp(layers: nn.ModuleList, x: torch.Tensor, last_relu: bool = False) -> torch.Tensor:
+    """``x [..., in] → [..., out]`` through ``layers``, ReLU between layers (and after the last one when
+    ``last_relu``). The ReLUs run in place on fresh layer outputs, never on ``x``."""
+    last = len(layers) - 1
+    for k, layer in enumerate(layers):
+        x = layer(x)
+        if k < last or last_relu:
+            x = torch.relu_(x)
+    return x
+
+
+class SARL(nn.Module):
+    """SARL / EB-CADRL value network: ``forward(features [..., N, F], present [..., N]) → [..., 1]``.
+
+    Args:
+        input_dim: F, 17 for EB-CADRL (with the entity-type one-hot), 13 for SARL and SARL-GP.
+        mlp1: widths of φ_g. mlp2: widths of ψ_h (its last width is the size of c).
+        attention: hidden widths of ψ_α (a final width-1 layer is added).
+        mlp3: hidden widths of f_v (a final width-1 layer is added).
+        with_global_state: feed [g_i, g_m] to ψ_α (True, the paper) or g_i alone.
+        chunk_rows: entity rows per chunk in the forward pass; a speed knob only (bigger inputs are
+            processed in chunks of whole joint states, which keeps the intermediates in cache).
+    """
+
+    def __init__(
+        self,
+        input_dim: int = TYPED_ENTITY_FEATURES,
+        mlp1: Sequence[int] = (300, 200),
+        mlp2: Sequence[int] = (200, 100),
+        attention: Sequence[int] = (200, 200),
+        mlp3: Sequence[int] = (300, 200, 200),
+        with_global_state: bool = True,
+        chunk_rows: int = 4096,
+    ) -> None:
+        super().__init__()
+        self.input_dim = int(input_dim)
+        self.entity_type = self.input_dim == TYPED_ENTITY_FEATURES
+        self.with_global_state = bool(with_global_state)
+        self.chunk_rows = int(chunk_rows)
+        g_dim = int(mlp1[-1])
+        self.mlp1 = linear_stack(self.input_dim, mlp1)
+        self.mlp2 = linear_stack(g_dim, mlp2)
+        self.attention = linear_stack(2 * g_dim if self.with_global_state else g_dim, [*attention, 1])
+        self.mlp3 = linear_stack(ROBOT_FEATURES + int(mlp2[-1]), [*mlp3, 1])
+
+    def forward(
+        self, features: torch.Tensor, present: torch.Tensor, return_attention: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """Value ``[..., 1]`` of each joint state; with ``return_attention`` also the softmax weights
+        ``[..., N]`` (0 for absent entities, rows sum to 1 when any entity is present)."""
+        x, mask, lead = flatten_rows(features, present, self.input_dim, "SARL")
+        e, n, _ = x.shape
+        # Large inputs (a lookahead over many envs) are cut into chunks of whole joint states so the
+        # [rows, 300] intermediates stay in cache: 1.5x faster at 256 × 81 joint states. Same
+        # function; only the last float bit may differ from a single pass.
+        step = max(1, self.chunk_rows // max(n, 1))
+        if e <= step:
+            crowd, weights = self._crowd(x, mask)
+        else:
+            parts = [self._crowd(x[i : i + step], mask[i : i + step]) for i in range(0, e, step)]
+            crowd = torch.cat([c for c, _ in parts])
+            weights = torch.cat([w for _, w in parts])
+
+        robot = robot_state(x, mask).to(crowd.dtype)
+        value = run_mlp(self.mlp3, torch.cat([robot, crowd], dim=-1))
+        value = value.reshape(*lead, 1)
+        if return_attention:
+            n_in = features.shape[-2]  # n is 1 when the input had no entity slots
+            return value, weights[:, :n_in].reshape(*lead, n_in)
+        return value
+
+    def _crowd(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Crowd vectors ``c [E, C]`` and attention weights ``[E, N]`` of flattened rows ``x [E, N, F]``."""
+        e, n, f = x.shape
+        # Per-entity layers run on 2-D [E·N, ·] tensors: Linear then uses addmm, whose bias handling
+        # is cheaper than the matmul + broadcast add it does on 3-D inputs (2x in bfloat16).
+        g = run_mlp(self.mlp1, zero_absent(x, mask).reshape(e * n, f), last_relu=True)  # [E·N, G]
+        g_dim = g.shape[-1]
+
+        a0 = self.attention[0]
+        a_hidden = torch.nn.functional.linear(g, a0.weight[:, :g_dim], a0.bias)  # [E·N, A1]
+        if self.with_global_state:
+            # ψ_α's first layer on [g_i, g_m], split: the g_m half is applied once per joint state.
+            count = mask.sum(dim=-1, keepdim=True).clamp_min(1)
+            mean_w = (mask / count)[:, None, :].to(g.dtype)  # [E, 1, N]
+            g_mean = torch.bmm(mean_w, g.view(e, n, g_dim))  # [E, 1, G], masked mean
+            g_mean_term = g_mean @ a0.weight[:, g_dim:].T.to(g_mean.dtype)  # [E, 1, A1]
+            a_hidden.view(e, n, -1).add_(g_mean_term)
+        scores = run_mlp(self.attention[1:], torch.relu_(a_hidden)).view(e, n)
+
+        h = run_mlp(self.mlp2, g).view(e, n, -1)  # [E, N, C]
+
+        # Masked softmax with a finite fill: no NaN even when nothing is present (then weights = 0).
+        filled = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
+        weights = torch.softmax(filled, dim=-1).masked_fill(~mask, 0.0)  # [E, N]
+        crowd = torch.bmm(weights[:, None, :].to(h.dtype), h)[:, 0]  # [E, C]
+        return crowd, weights
