@@ -1,0 +1,367 @@
+"""VLearningLoss: TD labels, target network, key remapping, Monte-Carlo returns, and convergence to the
+closed-form values of a chain MDP in both label modes."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.objectives import HardUpdate
+
+from ebcadrl.objectives.v_learning import (
+    VLearningLoss,
+    discounted_returns,
+    monte_carlo_returns,
+    step_discount,
+    target_updater,
+)
+
+
+class PooledMLP(nn.Module):
+    """Stand-in value network in the project's format: per-entity MLP, masked mean, linear head.
+    ``(features [..., N, F], present [..., N]) → [..., 1]``; absent rows are ignored, even non-finite."""
+
+    def __init__(self, in_dim: int, hidden: int | None = 32) -> None:
+        super().__init__()
+        self.phi = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU()) if hidden else nn.Identity()
+        self.head = nn.Linear(hidden or in_dim, 1)
+
+    def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        mask = present.unsqueeze(-1)
+        rows = self.phi(torch.where(mask, features, 0.0))
+        rows = torch.where(mask, rows, 0.0)
+        pooled = rows.sum(-2) / mask.sum(-2).clamp_min(1).to(rows.dtype)
+        return self.head(pooled)
+
+
+def linear_net(weight: float, bias: float) -> PooledMLP:
+    """V = weight · (mean of present scalar features) + bias."""
+    net = PooledMLP(1, hidden=None)
+    with torch.no_grad():
+        net.head.weight.fill_(weight)
+        net.head.bias.fill_(bias)
+    return net
+
+
+def scalar_state(x: list[float], present: list[bool]) -> tuple[torch.Tensor, torch.Tensor]:
+    """States with one scalar entity row each, plus an absent junk row: ``[B, 2, 1]``, ``[B, 2]``."""
+    b = len(x)
+    features = torch.stack([torch.tensor(x), torch.full((b,), 123.0)], dim=-1).unsqueeze(-1)
+    mask = torch.stack([torch.tensor(present), torch.zeros(b, dtype=torch.bool)], dim=-1)
+    return features, mask
+
+
+def transitions(x, x_next, reward, terminated, truncated=None, present_next=None) -> TensorDict:
+    b = len(x)
+    features, present = scalar_state(x, [True] * b)
+    next_features, next_present = scalar_state(x_next, present_next or [True] * b)
+    terminated = torch.tensor(terminated).unsqueeze(-1)
+    truncated = torch.tensor(truncated or [False] * b).unsqueeze(-1)
+    return TensorDict(
+        {
+            "features": features,
+            "present": present,
+            "next": {
+                "features": next_features,
+                "present": next_present,
+                "reward": torch.tensor(reward).unsqueeze(-1),
+                "terminated": terminated,
+                "truncated": truncated,
+                "done": terminated | truncated,
+            },
+        },
+        batch_size=[b],
+    )
+
+
+def test_step_discount():
+    assert step_discount(0.9, 0.25, 1.0) == pytest.approx(0.9**0.25)
+    assert step_discount(0.9, 0.25, 2.0) == pytest.approx(0.9**0.5)
+
+
+def test_td_targets_terminated_vs_truncated_exact():
+    gamma_bar = step_discount(0.9, 0.25, 1.0)
+    net = linear_net(1.0, 0.0)  # the target network is a copy of this: V̂(s') = x'
+    loss = VLearningLoss(net, gamma_bar=gamma_bar)
+    target_updater(loss, every=1000)
+    with torch.no_grad():  # move the online network away: the labels must not see it
+        net.head.weight.fill_(2.0)
+        net.head.bias.fill_(5.0)
+    td = transitions(
+        x=[0.0, 0.0, 0.0, 0.0],
+        x_next=[3.0, 2.0, math.inf, 7.0],
+        reward=[0.5, -0.25, 1.0, -1.0],
+        terminated=[False, False, True, True],
+        truncated=[False, True, False, True],  # the last one: terminated on the time limit's step
+    )
+    y = loss.td_targets(td)
+    assert y.shape == (4, 1)
+    expected = torch.tensor([[0.5 + gamma_bar * 3.0], [-0.25 + gamma_bar * 2.0], [1.0], [-1.0]])
+    torch.testing.assert_close(y, expected, rtol=0, atol=1e-6)
+    assert not y.requires_grad
+    # any leading batch shape: [2, 2] transitions → [2, 2, 1] labels
+    y2 = loss.td_targets(td.reshape(2, 2))
+    torch.testing.assert_close(y2, expected.reshape(2, 2, 1), rtol=0, atol=1e-6)
+
+
+def test_terminal_next_state_with_no_entities():
+    loss = VLearningLoss(linear_net(1.0, 4.0), gamma_bar=0.5)
+    target_updater(loss, every=10)
+    td = transitions([0.0, 0.0], [1.0, 1.0], [0.0, 2.0], [False, True], present_next=[False, False])
+    # nothing present: V̂(s') = bias = 4; bootstraps unless terminated
+    torch.testing.assert_close(loss.td_targets(td), torch.tensor([[2.0], [2.0]]))
+
+
+def test_loss_values_store_mode_exact():
+    net = linear_net(1.0, 0.0)
+    td = transitions([1.0, -2.0, 0.5], [0.0] * 3, [0.0] * 3, [False] * 3)
+    td["value_target"] = torch.tensor([[0.0], [1.0], [0.25]])  # V(s) = x, errors 1, -3, 0.25
+    for loss_function, expected in (
+        ("l2", (1.0 + 9.0 + 0.0625) / 3),
+        ("smooth_l1", (0.5 + 2.5 + 0.5 * 0.0625) / 3),
+    ):
+        loss = VLearningLoss(net, gamma_bar=0.9, labels="store", loss_function=loss_function)
+        target_updater(loss, every=10)
+        out = loss(td.clone())
+        assert out["loss_value"].shape == ()
+        assert out["loss_value"].item() == pytest.approx(expected)
+        assert out["td_error"].item() == pytest.approx((1.0 + 3.0 + 0.25) / 3)
+        assert out["value"].item() == pytest.approx(-0.5 / 3)
+        assert out["target"].item() == pytest.approx(1.25 / 3)
+        for key in ("td_error", "value", "target"):
+            assert not out[key].requires_grad
+
+
+def test_loss_gradients_reach_only_the_online_network():
+    net = linear_net(1.0, 0.0)
+    weight = net.head.weight
+    loss = VLearningLoss(net, gamma_bar=0.9, labels="sample")
+    target_updater(loss, every=10)
+    td = transitions([1.0, 2.0], [2.0, 3.0], [0.0, 1.0], [False, True])
+    out = loss(td)
+    out["loss_value"].backward()
+    # the caller's module keeps its own Parameter objects after the functional calls
+    assert net.head.weight is weight and isinstance(weight, nn.Parameter)
+    assert net.head.weight.grad is not None and net.head.weight.grad.abs().item() > 0
+    for p in loss.target_value_network_params.values(True, True):
+        assert p.grad is None and not p.requires_grad
+    # "sample" mode writes the labels it used, and the per-sample priority
+    torch.testing.assert_close(td["value_target"], torch.tensor([[0.9 * 2.0], [1.0]]))
+    torch.testing.assert_close(td["td_error"], torch.tensor([[0.8], [1.0]]))
+    assert set(loss.in_keys) >= {("next", "features"), ("next", "reward"), ("next", "terminated")}
+
+
+def test_store_mode_requires_labels():
+    loss = VLearningLoss(linear_net(1.0, 0.0), gamma_bar=0.9, labels="store")
+    target_updater(loss, every=10)
+    with pytest.raises(KeyError, match="value_target"):
+        loss(transitions([1.0], [2.0], [0.0], [False]))
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="labels"):
+        VLearningLoss(linear_net(1.0, 0.0), gamma_bar=0.9, labels="online")
+    with pytest.raises(ValueError, match="loss_function"):
+        VLearningLoss(linear_net(1.0, 0.0), gamma_bar=0.9, loss_function="l3")
+    with pytest.raises(ValueError, match="gamma_bar"):
+        VLearningLoss(linear_net(1.0, 0.0), gamma_bar=1.5)
+
+
+def test_set_keys_remapping():
+    loss = VLearningLoss(linear_net(1.0, 0.0), gamma_bar=0.5, labels="sample")
+    target_updater(loss, every=10)
+    loss.set_keys(
+        features=("obs", "rows"),
+        present=("obs", "mask"),
+        reward="rew",
+        terminated="term",
+        value_target="y",
+        priority="prio",
+    )
+    assert ("next", "obs", "rows") in loss.in_keys and ("next", "rew") in loss.in_keys
+    assert ("next", "features") not in loss.in_keys
+    src = transitions([1.0, 1.0], [2.0, 4.0], [1.0, 3.0], [False, True])
+    td = TensorDict(
+        {
+            "obs": {"rows": src["features"], "mask": src["present"]},
+            "next": {
+                "obs": {"rows": src["next", "features"], "mask": src["next", "present"]},
+                "rew": src["next", "reward"],
+                "term": src["next", "terminated"],
+            },
+        },
+        batch_size=[2],
+    )
+    out = loss(td)
+    torch.testing.assert_close(td["y"], torch.tensor([[2.0], [3.0]]))
+    assert "value_target" not in td.keys() and "td_error" not in td.keys()
+    torch.testing.assert_close(td["prio"], torch.tensor([[1.0], [2.0]]))
+    assert out["loss_value"].item() == pytest.approx(2.5)
+    with pytest.raises(ValueError):
+        loss.set_keys(observation="obs")
+    loss.set_keys(reward=None)  # None restores the default name
+    assert loss.tensor_keys.reward == "reward"
+
+
+def test_discounted_returns_two_episodes_in_a_row():
+    g = 0.5
+    reward = torch.tensor([[1.0, 0.0, 2.0, 3.0, 1.0], [0.0, 0.0, 0.0, 0.0, 4.0]])
+    done = torch.tensor([[False, False, True, False, True], [False] * 5])
+    # row 0: episode [1, 0, 2] → [1 + .5·1, 0 + .5·2, 2] = [1.5, 1, 2]; episode [3, 1] → [3.5, 1]
+    # row 1: one unfinished episode: 4·.5^(4−i)
+    expected = torch.tensor([[1.5, 1.0, 2.0, 3.5, 1.0], [0.25, 0.5, 1.0, 2.0, 4.0]])
+    torch.testing.assert_close(discounted_returns(reward, done, g), expected)
+    torch.testing.assert_close(discounted_returns(reward[0], done[0], g), expected[0])
+    torch.testing.assert_close(
+        monte_carlo_returns(torch.tensor([1.0, 1.0, 1.0]), 0.9), torch.tensor([2.71, 1.9, 1.0])
+    )
+    with pytest.raises(ValueError):
+        discounted_returns(reward, done[:, :3], g)
+
+
+def _copy_of(params) -> dict:
+    return {k: v.detach().clone() for k, v in params.items(True, True)}
+
+
+def _equal(a, b) -> bool:
+    return all(torch.equal(a[k], b[k]) for k in a.keys())
+
+
+def test_target_updater_copies_after_exactly_k_steps():
+    k = 3
+    net = PooledMLP(2, hidden=4)
+    loss = VLearningLoss(net, gamma_bar=0.9)
+    updater = target_updater(loss, every=k)
+    online, target = loss.value_network_params, loss.target_value_network_params
+    assert _equal(_copy_of(online), _copy_of(target))
+    synced = _copy_of(target)
+    for step in range(1, 3 * k + 1):
+        with torch.no_grad():
+            for p in net.parameters():
+                p.add_(0.1)  # what an optimizer step does to the online network
+        updater.step()
+        if step % k == 0:
+            assert _equal(_copy_of(target), _copy_of(online)), step
+            synced = _copy_of(target)
+        else:
+            assert not _equal(_copy_of(target), _copy_of(online)), step
+            assert _equal(_copy_of(target), synced), step
+
+
+def test_torchrl_hard_update_interval_is_k_plus_one_calls():
+    # Why target_updater subtracts one: HardUpdate(K) copies on the (K+1)-th step() call.
+    net = PooledMLP(2, hidden=4)
+    loss = VLearningLoss(net, gamma_bar=0.9)
+    updater = HardUpdate(loss, value_network_update_interval=3)
+    copied = []
+    for _ in range(8):
+        with torch.no_grad():
+            net.head.bias.add_(1.0)
+        updater.step()
+        copied.append(torch.equal(loss.target_value_network_params["head", "bias"], net.head.bias))
+    assert copied == [False, False, False, True, False, False, False, True]
+
+
+# --- chain MDP -------------------------------------------------------------------------------------
+# States 0..M−1, deterministic moves to the right, reward R on leaving M−1, which terminates.
+# V*(s) = γ̄^(M−1−s)·R. Episodes start anywhere and may time out first (truncated: must bootstrap).
+M, R, GAMMA_BAR, N_ROWS = 6, 1.0, 0.8, 3
+
+
+def chain_states(s: torch.Tensor, terminal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """States ``s [B]`` as entity rows ``[B, N_ROWS, M]``: row 0 is one-hot(s), present unless terminal;
+    the other rows are absent noise (a network that reads them cannot learn V*)."""
+    b = s.shape[0]
+    features = torch.randn(b, N_ROWS, M) * 10.0
+    features[:, 0] = nn.functional.one_hot(s.clamp_max(M - 1), M).float()
+    present = torch.zeros(b, N_ROWS, dtype=torch.bool)
+    present[:, 0] = ~terminal
+    return features, present
+
+
+def chain_episodes(n: int, gen: torch.Generator) -> TensorDict:
+    starts = torch.randint(0, M, (n,), generator=gen).tolist()
+    limits = torch.randint(1, M + 1, (n,), generator=gen).tolist()
+    s, term, trunc = [], [], []
+    for start, limit in zip(starts, limits, strict=True):
+        for t, state in enumerate(range(start, M)):
+            s.append(state)
+            term.append(state == M - 1)
+            trunc.append(t + 1 == limit and state < M - 1)
+            if t + 1 == limit:
+                break
+    s = torch.tensor(s)
+    terminated = torch.tensor(term)
+    features, present = chain_states(s, torch.zeros_like(terminated))
+    next_features, next_present = chain_states(s + 1, terminated)
+    return TensorDict(
+        {
+            "features": features,
+            "present": present,
+            "next": {
+                "features": next_features,
+                "present": next_present,
+                "reward": (terminated.float() * R).unsqueeze(-1),
+                "terminated": terminated.unsqueeze(-1),
+                "truncated": torch.tensor(trunc).unsqueeze(-1),
+                "done": (terminated | torch.tensor(trunc)).unsqueeze(-1),
+            },
+        },
+        batch_size=[len(s)],
+    )
+
+
+def train_chain(labels: str, device: torch.device, iterations: int = 150) -> torch.Tensor:
+    """A miniature of the RL loop: per iteration collect 4 episodes (labelled on arrival in "store"
+    mode, with the target network of that moment), 8 SGD minibatches of 32 from a 64-transition
+    FIFO replay, one target-updater step (copy every 5 iterations). Returns max |V − V*|."""
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(1)
+    net = PooledMLP(M, hidden=32).to(device)
+    loss = VLearningLoss(net, gamma_bar=GAMMA_BAR, labels=labels)
+    updater = target_updater(loss, every=5)
+    optim = torch.optim.SGD(loss.parameters(), lr=0.05, momentum=0.9)
+    replay = ReplayBuffer(storage=LazyTensorStorage(64, device=device), batch_size=32)
+    for _ in range(iterations):
+        fresh = chain_episodes(4, gen).to(device)
+        if labels == "store":
+            fresh["value_target"] = loss.td_targets(fresh)
+        replay.extend(fresh)
+        for _ in range(8):
+            out = loss(replay.sample())
+            optim.zero_grad()
+            out["loss_value"].backward()
+            optim.step()
+        updater.step()
+    s = torch.arange(M)
+    features, present = chain_states(s, torch.zeros(M, dtype=torch.bool))
+    with torch.no_grad():  # the caller's module itself carries the trained weights
+        v = net(features.to(device), present.to(device)).squeeze(-1).cpu()
+    v_star = R * GAMMA_BAR ** (M - 1 - s).float()
+    return (v - v_star).abs().max()
+
+
+@pytest.mark.parametrize("labels", ["store", "sample"])
+def test_chain_mdp_converges_to_closed_form(labels):
+    # Tolerance 0.02: adjacent states' values differ by ≥ (1−γ̄)·γ̄^(M−1)·R ≈ 0.066, so a discount off
+    # by one step, no discount, or a bootstrap cut on timeouts all miss by more than 3× the tolerance.
+    # The fixed point of target-network value iteration on this deterministic chain is V* exactly
+    # (after M copies; 30 copies here); what is left is the last fit's SGD error: < 1e-4 observed over
+    # 4 data seeds in both modes (≈ 0.003 after 60 iterations), while cutting the bootstrap on `done`
+    # misses by 0.3–0.5.
+    start = time.perf_counter()
+    error = train_chain(labels, torch.device("cpu"))
+    assert error < 0.02, f"max |V − V*| = {error:.4f}"
+    assert time.perf_counter() - start < 30
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("labels", ["store", "sample"])
+def test_chain_mdp_on_cuda(labels):
+    assert train_chain(labels, torch.device("cuda")) < 0.02
