@@ -1,0 +1,587 @@
+"""Batched ORCA: RVO2's agent-agent algorithm for every agent of every environment at once.
+
+The computation follows ``notes/orca.md`` (RVO2 2.0 as bundled in Python-RVO2) step by step, in float32 and
+in RVO2's order of operations, and reproduces the reference trajectories bit for bit where distances do not
+tie exactly:
+
+* neighbours: the ``max_neighbors`` nearest other present agents with ``dx*dx + dy*dy < neighbor_dist²``
+  (raw float32 coordinates), in ascending distance; exact distance ties go to the lower agent index (RVO2
+  breaks them in kd-tree visit order, which shows only in symmetric set-ups, orca.md §10.3);
+* one ORCA half-plane per neighbour (orca.md §3), linearProgram2 with linearProgram1 (§5) and, where LP2
+  fails, linearProgram3 (§6); every agent reads its neighbours' *old* velocities (a Jacobi update).
+
+Implementation notes (why the code looks the way it does):
+
+* Structure of arrays with the environment index innermost (``[N, M]``, flattened to ``A = N*M`` rows);
+  Python loops run only over the constraint index (at most ``K = min(max_neighbors, N - 1)``).
+* Masks are float32 0/1 tensors and a branch is selected as ``a*m + b*(1-m)`` on finite values, which is
+  exact. In eager CPU PyTorch ``torch.where`` and bool-valued comparisons cost several times more than float
+  arithmetic, so comparisons write into float32 ``out=`` buffers. ``addcmul`` is only ever used with a 0/1
+  factor, where a fused multiply-add cannot change the result; every other product is rounded on its own.
+* ``torch.sqrt`` is not correctly rounded for float32 on the CPU (about 0.7% of inputs are one ulp off);
+  RVO2's ``std::sqrt`` is, so square roots are taken in float64 and rounded (exact, 53 >= 2*24 + 2).
+* On the CPU, LP1 is solved only for the rows that violate the current line (gathered), LP3 runs only on
+  the rows where LP2 failed, and large batches are solved in cache-sized blocks. On other devices the same
+  steps run masked over the whole batch, so the hot path never syncs with the host.
+* Coincident agents with equal velocities make RVO2 divide by ``|w| = 0`` (NaN). Here ``w/|w|`` is replaced by
+  ``(+1, 0)`` for the agent with the lower index and ``(-1, 0)`` for the other, so the pair is pushed apart
+  along x, reciprocally, and the result stays finite. Every other case is RVO2's arithmetic.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import torch
+from torch import Tensor
+
+__all__ = ["orca_velocities", "preferred_velocity"]
+
+_EPS = 1e-5  # RVO_EPSILON; compared against float32 tensors, so it is the float32 value 1e-5f
+_BIG = float(torch.finfo(torch.float32).max)  # marks neighbours already taken in the selection
+_HUGE = 1e30  # "no bound" in LP1's masked min/max (finite on purpose, far beyond any t, 2 * _HUGE finite)
+_RESPONSIBILITIES = ("full", "half")
+# Devices on which rows are gathered (data-dependent shapes: a host sync, free on the CPU) and the batch is
+# split into cache-sized blocks; elsewhere everything runs masked on the full batch, without syncs.
+_HOST_DEVICES = ("cpu",)
+_BLOCK_AGENTS = 8192  # agents per block on the CPU (larger batches are solved block by block)
+_LAZY_MIN = 50000  # rows * lines² from which LP1 is solved lazily on gathered rows (CPU) rather than up front
+
+
+# --------------------------------------------------------------------------------------------------------
+# small float-mask helpers (exact for finite inputs)
+
+
+def _cmp(op, a: Tensor, b, shape=None) -> Tensor:
+    out = torch.empty(a.shape if shape is None else shape, dtype=torch.float32, device=a.device)
+    return op(a, b, out=out)
+
+
+def _gt(a, b, shape=None):
+    return _cmp(torch.gt, a, b, shape)
+
+
+def _ge(a, b, shape=None):
+    return _cmp(torch.ge, a, b, shape)
+
+
+def _lt(a, b, shape=None):
+    return _cmp(torch.lt, a, b, shape)
+
+
+def _le(a, b, shape=None):
+    return _cmp(torch.le, a, b, shape)
+
+
+def _eq(a, b, shape=None):
+    return _cmp(torch.eq, a, b, shape)
+
+
+def _pick(m: Tensor, a: Tensor, b: Tensor, not_m: Tensor | None = None) -> Tensor:
+    """``a`` where ``m == 1`` else ``b`` (m is a 0/1 float mask; a, b finite)."""
+    if not_m is None:
+        not_m = 1.0 - m
+    return torch.addcmul(b * not_m, a, m)
+
+
+def _sqrt(x: Tensor) -> Tensor:
+    """Correctly rounded float32 square root.
+
+    ``torch.sqrt`` on float32 CPU tensors is not correctly rounded (about 0.7% of inputs are off by one ulp),
+    and RVO2's ``std::sqrt`` is; the float64 square root rounded to float32 is exact (53 >= 2*24 + 2).
+    """
+    return x.double().sqrt_().float()
+
+
+def _det(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+# --------------------------------------------------------------------------------------------------------
+# linear programs
+#
+# A set of lines for R independent rows is a pair of float32 tensors: the geometry G [n, 4, R] (point px, py
+# and unit direction dx, dy of each line) and X [n, 4, R], the LP1 quantities that depend on one line alone
+# (t_left, t_right of the line's chord of the speed disc, 1 if it has one, and LP1's target). An unused
+# (padding) line has direction (0, 0): it is then never violated (det = 0) and LP1 ignores it as an earlier
+# line (parallel, numerator 0), exactly as if it were not there.
+
+_PX, _PY, _DX, _DY = 0, 1, 2, 3
+_TL, _TR, _OK, _TP = 0, 1, 2, 3  # _TP: d·(opt - p) (projection) or 1 if opt·d > 0 (direction_opt)
+
+
+def _lp1_extras(G: Tensor, r2: Tensor, ox: Tensor, oy: Tensor, direction_opt: bool) -> Tensor:
+    """The per-line LP1 quantities X ``[n, 4, R]`` of lines ``G`` (speed disc radius² ``r2``, target opt)."""
+    px, py, dx, dy = G[:, _PX], G[:, _PY], G[:, _DX], G[:, _DY]
+    X = torch.empty_like(G)
+    b = px * dx + py * dy
+    disc = (b * b + r2) - (px * px + py * py)
+    torch.ge(disc, 0.0, out=X[:, _OK])
+    sq = _sqrt(disc.clamp_min_(0.0))
+    torch.add(b, sq, out=X[:, _TL]).neg_()  # -b - sqrt(disc), same rounding
+    torch.sub(sq, b, out=X[:, _TR])
+    if direction_opt:
+        torch.gt(ox * dx + oy * dy, 0.0, out=X[:, _TP])
+    else:
+        torch.add(dx * (ox - px), dy * (oy - py), out=X[:, _TP])
+    return X
+
+
+def _bounds(gi: Tensor, xi: Tensor, gj: Tensor, keep: Tensor | None = None):
+    """LP1's loop over earlier lines: line(s) ``gi``/``xi`` ``[..., 4, R]`` against ``gj`` ``[i, ..., 4, R]``.
+
+    Returns ``(t_left, t_right, ok)``. A parallel earlier line with a negative numerator fails LP1; it is
+    folded in as ``t_right = -HUGE`` so that the single test ``t_left <= t_right`` covers every failure.
+    ``keep`` (0/1, broadcast against ``[i, ..., R]``) drops pairs.
+    """
+    dx, dy = gi[..., _DX, :], gi[..., _DY, :]
+    den = dx * gj[..., _DY, :] - dy * gj[..., _DX, :]  # det(d_i, d_j)
+    e = gi[..., _PX : _PY + 1, :] - gj[..., _PX : _PY + 1, :]  # p_i - p_j
+    num = gj[..., _DX, :] * e[..., 1, :] - gj[..., _DY, :] * e[..., 0, :]  # det(d_j, p_i - p_j)
+    not_right = _le(den, _EPS)  # a right bound where den > eps, a left bound where den < -eps
+    not_left = _ge(den, -_EPS)
+    par = not_right * not_left
+    t = num / (den + par)  # a true division; the denominator is only shifted where the line is parallel
+    par_fail = _lt(num, 0.0).mul_(par)
+    if keep is not None:
+        par_fail.mul_(keep)
+        not_right = torch.maximum(not_right, 1.0 - keep)
+        not_left = torch.maximum(not_left, 1.0 - keep)
+    tr = torch.add(t, not_right, alpha=_HUGE).sub_(par_fail, alpha=2 * _HUGE).amin(0)
+    tl = torch.sub(t, not_left, alpha=_HUGE).amax(0)
+    t_left = torch.maximum(xi[..., _TL, :], tl)
+    t_right = torch.minimum(xi[..., _TR, :], tr)
+    return t_left, t_right, xi[..., _OK, :] * _le(t_left, t_right)
+
+
+def _candidate(gi: Tensor, xi: Tensor, t_left: Tensor, t_right: Tensor, direction_opt: bool) -> Tensor:
+    """LP1's result ``p + t d`` ``[..., 2, R]`` on line(s) ``gi`` for the interval ``[t_left, t_right]``."""
+    if direction_opt:
+        t = _pick(xi[..., _TP, :], t_right, t_left)
+    else:
+        # the projection compared with t_left first, then t_right: a clamp whenever the interval is
+        # non-empty, which is the only case in which the candidate is used
+        t = torch.minimum(torch.maximum(xi[..., _TP, :], t_left), t_right)
+    return gi[..., _PX : _PY + 1, :] + t.unsqueeze(-2) * gi[..., _DX : _DY + 1, :]
+
+
+def _lp2(G: Tensor, X: Tensor, res: Tensor, direction_opt: bool, lazy: bool, need_fail: bool):
+    """linearProgram2 over the lines ``(G, X)`` ``[n, 4, R]`` starting from ``res`` ``[2, R]``.
+
+    Returns ``(res, ok, fail)``: RVO2's result (a failing LP1 keeps the previous result and stops the row),
+    ``ok`` = 1 where no LP1 failed, and the index of the failing line (``n`` if none; float) if ``need_fail``.
+    ``lazy`` solves LP1 only for the rows that violate the line, gathered (CPU); otherwise LP1 of every line
+    is solved for every row up front and the sequential pass only picks the results.
+    """
+    n, _, R = G.shape
+    active = torch.ones(R, dtype=torch.float32, device=G.device)
+    hist = torch.empty(n, R, dtype=torch.float32, device=G.device) if need_fail else None
+    if lazy:
+        flat = G.view(n * 4, R)
+    elif n:
+        lines = torch.arange(n, device=G.device)
+        keep = _lt(lines.view(n, 1), lines.view(1, n), (n, n)).view(n, n, 1)  # [j, i]: j < i
+        t_left, t_right, ok_all = _bounds(G, X, G.unsqueeze(1), keep)
+        cand_all = _candidate(G, X, t_left, t_right, direction_opt)
+    res = res.clone()
+    for i in range(n):
+        gi = G[i]
+        e = gi[_PX : _PY + 1] - res
+        viol = _gt(gi[_DX] * e[1] - gi[_DY] * e[0], 0.0).mul_(active)  # det(d, p - res) > 0
+        nv = int(viol.sum()) if lazy else R  # a host-side count: the lazy path only runs where that is free
+        if 0 < nv <= R // 2:  # few rows violate the line: LP1 on those rows only
+            idx = viol.nonzero().squeeze(1)
+            gs = flat[: 4 * (i + 1)].index_select(1, idx).view(i + 1, 4, -1)
+            xs = X[i].index_select(1, idx)
+            t_left, t_right, ok = _bounds(gs[i], xs, gs[:i]) if i else (xs[_TL], xs[_TR], xs[_OK])
+            cand = _candidate(gs[i], xs, t_left, t_right, direction_opt)
+            res.index_copy_(1, idx, _pick(ok, cand, res.index_select(1, idx)))
+            active.index_copy_(0, idx, ok)
+        elif nv:
+            if lazy:  # most rows violate the line: solve it for all rows rather than gathering them
+                t_left, t_right, ok = _bounds(gi, X[i], G[:i]) if i else (X[0, _TL], X[0, _TR], X[0, _OK])
+                cand = _candidate(gi, X[i], t_left, t_right, direction_opt)
+            else:
+                ok, cand = ok_all[i], cand_all[i]
+            upd = viol * ok
+            res = _pick(upd, cand, res)
+            active = active - viol + upd
+        if need_fail:
+            hist[i] = active
+    fail = hist.sum(0) if need_fail else None
+    return res, active, fail
+
+
+def _projected(gi: Tensor, gq: Tensor, keep: Tensor) -> Tensor:
+    """LP3's lines: line i (``gi`` ``[4, *B]``) bisected with each earlier line q (``gq`` ``[Q, 4, *B']``,
+    broadcast), orca.md §6. Returns their geometry ``[Q, 4, *B]``; pairs with ``keep`` = 0 and parallel pairs
+    of the same direction get direction 0 (no line)."""
+    pxi, pyi, dxi, dyi = gi[_PX], gi[_PY], gi[_DX], gi[_DY]
+    pxq, pyq, dxq, dyq = gq[:, _PX], gq[:, _PY], gq[:, _DX], gq[:, _DY]
+    det_iq = dxi * dyq - dyi * dxq  # det(d_i, d_q)
+    shape = det_iq.shape
+    P = torch.empty(shape[0], 4, *shape[1:], dtype=torch.float32, device=gi.device)
+    par = _le(det_iq.abs(), _EPS)
+    not_par = 1.0 - par
+    same = _gt(dxi * dxq + dyi * dyq, 0.0)
+    keep = (1.0 - par * same).mul_(keep)
+    t = (dxq * (pyi - pyq) - dyq * (pxi - pxq)) / torch.addcmul(par, det_iq, not_par)
+    torch.addcmul((pxi + t * dxi).mul_(not_par), (pxi + pxq) * 0.5, par, out=P[:, _PX])
+    torch.addcmul((pyi + t * dyi).mul_(not_par), (pyi + pyq) * 0.5, par, out=P[:, _PY])
+    ex = dxq - dxi
+    ey = dyq - dyi
+    n2 = ex * ex + ey * ey
+    inv = _sqrt(n2 + _eq(n2, 0.0)).reciprocal_()  # |d_q - d_i| = 0 only for same-direction pairs (dropped)
+    torch.mul(ex * inv, keep, out=P[:, _DX])
+    torch.mul(ey * inv, keep, out=P[:, _DY])
+    return P
+
+
+def _inner_lp2(P: Tensor, gi: Tensor, radius: Tensor, lazy_ok: bool):
+    """LP3's inner LP2 of line ``gi`` ``[4, R]`` over its projected lines ``P`` ``[Q, 4, R]``: maximise along
+    ``perpL(d_i)`` within the speed disc. Returns ``(result [2, R], ok [R])``."""
+    ox, oy = -gi[_DY], gi[_DX]
+    X = _lp1_extras(P, radius * radius, ox, oy, True)
+    lazy = lazy_ok and P.shape[2] * P.shape[0] ** 2 >= _LAZY_MIN
+    res, ok, _ = _lp2(P, X, torch.stack((ox * radius, oy * radius)), True, lazy, False)
+    return res, ok
+
+
+def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, lazy_ok: bool) -> Tensor:
+    """linearProgram3 for S rows: lines ``G`` ``[K, 4, S]`` (``valid`` ``[K, S]``), LP2's partial result
+    ``res`` ``[2, S]``, its failing line ``begin`` ``[S]`` (float) and the speed limit ``radius`` ``[S]``.
+
+    LP3 always visits the failing line first (LP2's partial result violates it); that inner LP2 is solved for
+    all rows at once. A later line is visited only while it is violated by more than the current distance,
+    which few rows ever see: for those rows, the inner LP2s of all later lines are solved at once (they do
+    not depend on LP3's running result, only whether they are used does), and a sequential pass over the
+    lines picks them.
+    """
+    K, _, S = G.shape
+    dev = G.device
+    lines = torch.arange(K, device=dev, dtype=torch.float32)
+    # pass 1: the failing line
+    failed = _lt(begin, float(K))  # without gathering rows, LP2's successes come along (begin = K)
+    b_idx = begin.clamp_max(K - 1).to(torch.long)
+    gb = torch.gather(G, 0, b_idx.view(1, 1, S).expand(1, 4, S))[0]
+    keep = _lt(lines[: K - 1].view(K - 1, 1), begin, (K - 1, S)).mul_(valid[: K - 1])
+    inner, ok = _inner_lp2(_projected(gb, G[: K - 1], keep), gb, radius, lazy_ok)
+    res = _pick(ok.mul_(failed), inner, res)  # a failed inner LP2 keeps the saved result
+    e = gb[_PX : _PY + 1] - res
+    distance = gb[_DX] * e[1] - gb[_DY] * e[0]
+    # pass 2: the rows with a later line violated by more than `distance`
+    later = _gt(lines.view(K, 1), begin, (K, S)).mul_(valid)
+    e = G[:, _PX : _PY + 1] - res
+    more = _gt(G[:, _DX] * e[:, 1] - G[:, _DY] * e[:, 0], distance).mul_(later).amax(0)
+    if lazy_ok:
+        idx = more.nonzero().squeeze(1)
+        T = idx.numel()
+        if T == 0:
+            return res
+        G2, valid2, later2 = G.index_select(2, idx), valid.index_select(1, idx), later.index_select(1, idx)
+        res2, dist2 = res.index_select(1, idx), distance.index_select(0, idx)
+        rad2 = radius.index_select(0, idx)
+    else:
+        T = S
+        G2, valid2, later2, res2, dist2, rad2 = G, valid, later * more, res, distance, radius
+    gi = G2.transpose(0, 1)  # [4, K, T]: line i of every row
+    q = lines[: K - 1].view(K - 1, 1, 1)
+    keep2 = _lt(q, lines.view(1, K, 1), (K - 1, K, 1)) * valid2[: K - 1].unsqueeze(1) * later2.unsqueeze(0)
+    P = _projected(gi, G2[: K - 1].unsqueeze(2), keep2).view(K - 1, 4, K * T)
+    inner, ok = _inner_lp2(P, gi.reshape(4, K * T), rad2.repeat(K), lazy_ok)
+    inner, ok = inner.view(2, K, T), ok.view(K, T)
+    for i in range(1, K):
+        gl = G2[i]
+        e = gl[_PX : _PY + 1] - res2
+        cond = _gt(gl[_DX] * e[1] - gl[_DY] * e[0], dist2).mul_(later2[i])
+        upd = cond * ok[i]
+        res2 = _pick(upd, inner[:, i], res2)
+        e = gl[_PX : _PY + 1] - res2
+        dist2 = _pick(cond, gl[_DX] * e[1] - gl[_DY] * e[0], dist2)
+    if lazy_ok:
+        return res.index_copy_(1, idx, res2)
+    return res2
+
+
+# --------------------------------------------------------------------------------------------------------
+# public API
+
+
+@functools.lru_cache(maxsize=16)
+def _constants(N: int, M: int, device: torch.device):
+    """Index tensors for the [N, M] layout: self-exclusion mask, neighbour slot weights, agent ids."""
+    diag = torch.zeros(N, N, 1, dtype=torch.float32, device=device)
+    ar = torch.arange(N, device=device)
+    diag[ar, ar, 0] = float("inf")
+    j_rev = (N - torch.arange(N, dtype=torch.float32, device=device)).view(N, 1)  # N - j
+    a = torch.arange(N * M, device=device)
+    env = a % M  # environment of each agent in the flattened [N*M] layout
+    agent = (a // M).to(torch.float32)  # local agent index
+    return diag, j_rev, env, agent
+
+
+def _to_nm(t: Tensor, M: int, N: int) -> Tensor:
+    """``[..., N]`` -> contiguous ``[N, M]`` (environment innermost)."""
+    return t.reshape(M, N).t().contiguous()
+
+
+def _param(name: str, value, batch_shape, N: int, M: int, device) -> Tensor:
+    """A per-agent parameter (Python number or float32 ``[..., N]`` tensor) -> 0-dim or ``[M, N]`` float32."""
+    if isinstance(value, Tensor):
+        if value.dtype != torch.float32:
+            raise ValueError(f"{name} must be float32, got {value.dtype}")
+        if value.device != device:
+            raise ValueError(f"{name} is on {value.device}, expected {device}")
+        try:
+            value = torch.broadcast_to(value, (*batch_shape, N))
+        except RuntimeError as err:
+            raise ValueError(f"{name} of shape {tuple(value.shape)} does not match [..., N] = "
+                             f"{(*batch_shape, N)}") from err
+        return value.reshape(M, N)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a float or a float32 tensor, got {type(value).__name__}")
+    if not value > 0:
+        raise ValueError(f"{name} must be positive, got {value}")
+    return torch.full((), float(value), dtype=torch.float32, device=device)
+
+
+def _agent_nm(t: Tensor, M: int, N: int) -> Tensor:
+    """0-dim parameters stay 0-dim; ``[M, N]`` ones become ``[N*M]`` in the block layout."""
+    return t if t.dim() == 0 else _to_nm(t, M, N).view(N * M)
+
+
+def orca_velocities(
+    position: Tensor,
+    velocity: Tensor,
+    pref_velocity: Tensor,
+    radius: Tensor,
+    max_speed: Tensor,
+    *,
+    time_step,
+    neighbor_dist,
+    max_neighbors: int,
+    time_horizon,
+    static: Tensor | None = None,
+    present: Tensor | None = None,
+    static_responsibility: str = "full",
+) -> Tensor:
+    """One ORCA step (RVO2's ``computeNewVelocity`` for every agent): the new velocities, m/s.
+
+    position, velocity, pref_velocity: float32 ``[..., N, 2]`` (m, m/s, m/s); radius (m) and max_speed
+    (m/s): float32 ``[..., N]``; any number of leading batch dims, CPU or CUDA. ``time_step`` (s),
+    ``neighbor_dist`` (m) and ``time_horizon`` (s): Python floats or float32 ``[..., N]`` per-agent tensors;
+    ``max_neighbors``: int (the number of constraint lines is ``K = min(max_neighbors, N - 1)``).
+    ``static`` ``[..., N]`` bool: static discs; they never move (new velocity 0, their velocity is taken as
+    0) and a moving neighbour gives them the full ORCA correction (``p = v + u``) with
+    ``static_responsibility="full"`` or RVO2's zero-speed-agent half (``v + u/2``) with ``"half"``.
+    ``present`` ``[..., N]`` bool: absent agents are nobody's neighbour and get velocity 0.
+
+    Returns the new velocity, float32 ``[..., N, 2]``. Integrate with ``p + v * time_step``.
+    """
+    if static_responsibility not in _RESPONSIBILITIES:
+        raise ValueError(f"static_responsibility must be one of {_RESPONSIBILITIES}, "
+                         f"got {static_responsibility!r}")
+    if not isinstance(position, Tensor) or position.dim() < 2 or position.shape[-1] != 2:
+        got = tuple(position.shape) if isinstance(position, Tensor) else type(position).__name__
+        raise ValueError(f"position must be a [..., N, 2] tensor, got {got}")
+    shape2 = position.shape
+    batch_shape, N = shape2[:-2], shape2[-2]
+    device = position.device
+    for name, t, want in (("position", position, shape2), ("velocity", velocity, shape2),
+                          ("pref_velocity", pref_velocity, shape2), ("radius", radius, shape2[:-1]),
+                          ("max_speed", max_speed, shape2[:-1])):
+        if not isinstance(t, Tensor):
+            raise ValueError(f"{name} must be a tensor")
+        if t.dtype != torch.float32:
+            raise ValueError(f"{name} must be float32, got {t.dtype}")
+        if t.shape != want:
+            raise ValueError(f"{name} must have shape {tuple(want)}, got {tuple(t.shape)}")
+        if t.device != device:
+            raise ValueError(f"{name} is on {t.device}, expected {device}")
+    for name, t in (("static", static), ("present", present)):
+        if t is not None and (not isinstance(t, Tensor) or t.dtype != torch.bool or t.shape != shape2[:-1]
+                              or t.device != device):
+            raise ValueError(f"{name} must be a bool tensor of shape {tuple(shape2[:-1])} on {device}")
+    if isinstance(max_neighbors, bool) or not isinstance(max_neighbors, int) or max_neighbors < 0:
+        raise ValueError(f"max_neighbors must be a non-negative int, got {max_neighbors!r}")
+
+    M = 1
+    for s in batch_shape:
+        M *= s
+    if N * M == 0:
+        return torch.zeros_like(position)
+    K = min(max_neighbors, N - 1)
+    dt = _param("time_step", time_step, batch_shape, N, M, device)
+    tau = _param("time_horizon", time_horizon, batch_shape, N, M, device)
+    nd = _param("neighbor_dist", neighbor_dist, batch_shape, N, M, device)
+    full = static_responsibility == "full"
+    args = [position.reshape(M, N, 2), velocity.reshape(M, N, 2), pref_velocity.reshape(M, N, 2),
+            radius.reshape(M, N), max_speed.reshape(M, N), dt, tau, nd,
+            None if static is None else static.reshape(M, N),
+            None if present is None else present.reshape(M, N)]
+    # Environments are independent; on the CPU they are solved in blocks that stay cache-resident.
+    step = max(1, _BLOCK_AGENTS // N) if device.type in _HOST_DEVICES else M
+    if step >= M:
+        return _orca_block(*args, K, full).reshape(shape2)
+    out = [_orca_block(*(a if a is None or a.dim() == 0 else a[m : m + step] for a in args), K, full)
+           for m in range(0, M, step)]
+    return torch.cat(out).reshape(shape2)
+
+
+def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
+                K: int, full: bool) -> Tensor:
+    """``orca_velocities`` for ``[M, N, ...]`` inputs (validated; parameters 0-dim or ``[M, N]``)."""
+    M, N = radius.shape
+    A = N * M
+    device = position.device
+    inv_dt = _agent_nm(dt, M, N).reciprocal()
+    inv_tau = _agent_nm(tau, M, N).reciprocal()
+    nd = _agent_nm(nd, M, N)
+
+    # Structure of arrays [N, M]. Absent agents are zeroed (so that everything stays finite), static
+    # discs and absent agents get velocity 0.
+    P = position.permute(2, 1, 0)
+    V = velocity.permute(2, 1, 0)
+    O = pref_velocity.permute(2, 1, 0)
+    px, py = P[0].contiguous(), P[1].contiguous()
+    vx, vy = V[0].contiguous(), V[1].contiguous()
+    rad = _to_nm(radius, M, N)
+    pres = _to_nm(present, M, N) if present is not None else None
+    stat = _to_nm(static, M, N) if static is not None else None
+    moving = pres if stat is None else (~stat if pres is None else pres & ~stat)
+    if pres is not None:
+        px, py, rad = (torch.where(pres, t, 0.0) for t in (px, py, rad))
+    if moving is not None:
+        vx, vy = (torch.where(moving, t, 0.0) for t in (vx, vy))
+    ox, oy = O[0].reshape(A), O[1].reshape(A)
+    vmax = _to_nm(max_speed, M, N).view(A)
+    r2 = vmax * vmax
+
+    # LP2's start: the preferred velocity, shortened to the speed disc (RVO2: normalize(opt) * radius).
+    o2 = ox * ox + oy * oy
+    over = _gt(o2, r2)
+    not_over = 1.0 - over
+    inv_o = _sqrt(torch.addcmul(not_over, o2, over)).reciprocal_()
+    res = torch.stack((_pick(over, (ox * inv_o) * vmax, ox, not_over),
+                       _pick(over, (oy * inv_o) * vmax, oy, not_over)))
+
+    if K > 0:
+        diag, j_rev, env, agent = _constants(N, M, device)
+        # --- neighbours: squared distances [j, i, m] from raw coordinates, self and absent excluded
+        dx = px.unsqueeze(1) - px.unsqueeze(0)
+        dy = py.unsqueeze(1) - py.unsqueeze(0)
+        D = dx.mul_(dx).add_(dy.mul_(dy)).add_(diag)
+        if pres is not None:
+            D.add_(torch.where(pres, 0.0, float("inf")).unsqueeze(1))
+        D = D.view(N, A)
+        dist = torch.empty(K, A, dtype=torch.float32, device=device)
+        slot = torch.empty(K, A, dtype=torch.float32, device=device)
+        eq = torch.empty(N, A, dtype=torch.float32, device=device)
+        for k in range(K):
+            torch.amin(D, 0, out=dist[k])
+            torch.eq(D, dist[k], out=eq)
+            eq.mul_(j_rev)  # N - j on the minima, 0 elsewhere; the largest is the lowest index
+            torch.amax(eq, 0, out=slot[k])
+            torch.eq(eq, slot[k], out=eq)
+            D.add_(eq, alpha=_BIG)  # take the chosen one out: it becomes >= FLT_MAX (or inf), never valid
+        nd2 = (nd * nd).clamp_max(_BIG)
+        valid = _lt(dist, nd2, (K, A))
+        j = N - slot  # neighbour's local index (float)
+        g = j.to(torch.long).mul_(M).add_(env)  # its flat index in the [N, M] layout
+        cols = (px, py, vx, vy, rad) + ((stat.to(torch.float32),) if stat is not None else ())
+        src = torch.stack(cols).view(len(cols), A)
+        nb = src.index_select(1, g.view(-1)).view(src.shape[0], K, A)
+        pxa, pya, vxa, vya, ra = px.view(A), py.view(A), vx.view(A), vy.view(A), rad.view(A)
+
+        # --- ORCA lines [K, A] (orca.md §3)
+        xx = nb[0] - pxa  # relative position p_B - p_A
+        xy = nb[1] - pya
+        nux = vxa - nb[2]  # relative velocity v_A - v_B
+        nuy = vya - nb[3]
+        d2 = xx * xx + xy * xy
+        R = ra + nb[4]
+        R2 = R * R
+        coll = _le(d2, R2)  # collision (d² <= R²) uses 1/Δt in place of 1/τ
+        not_coll = 1.0 - coll
+        inv = torch.addcmul(inv_tau * not_coll, inv_dt, coll)
+        wx = nux - inv * xx
+        wy = nuy - inv * xy
+        wl2 = wx * wx + wy * wy
+        s = wx * xx + wy * xy
+        cut = _lt(s, 0.0).mul_(_gt(s * s, R2 * wl2))
+        circ = torch.maximum(coll, cut)
+        not_circ = 1.0 - circ
+        # cut-off circle / collision: project on the circle of radius R*inv around x*inv
+        wl = _sqrt(wl2)
+        zero = _eq(wl, 0.0)  # coincident agents with equal velocities (NaN in RVO2), see module doc
+        inv_wl = (wl + zero).reciprocal_()
+        sgn = torch.sign(j - agent).mul_(zero)
+        uwx = torch.addcmul(sgn, wx, inv_wl)
+        uwy = wy * inv_wl
+        c = R * inv - wl
+        # legs
+        leg = _sqrt((d2 - R2).clamp_min_(0.0))
+        inv_d2 = torch.addcmul(coll, d2, not_coll).reciprocal_()
+        left = _gt(_det(xx, xy, wx, wy), 0.0)
+        a1 = xx * leg
+        b1 = xy * R
+        c1 = xx * R
+        e1 = xy * leg
+        not_left = 1.0 - left
+        ldx = _pick(left, a1 - b1, (a1 + b1).neg_(), not_left).mul_(inv_d2)
+        ldy = _pick(left, c1 + e1, c1 - e1, not_left).mul_(inv_d2)
+        dp = nux * ldx + nuy * ldy
+        dirx = _pick(circ, uwy, ldx, not_circ)
+        diry = _pick(circ, uwx.neg(), ldy, not_circ)
+        ux = _pick(circ, c * uwx, dp * ldx - nux, not_circ)
+        uy = _pick(circ, c * uwy, dp * ldy - nuy, not_circ)
+        if stat is not None and full:
+            share = nb[5].mul(0.5).add_(0.5)  # 1 against a static disc, 1/2 against an agent
+            lpx = vxa + share * ux
+            lpy = vya + share * uy
+        else:
+            lpx = vxa + 0.5 * ux
+            lpy = vya + 0.5 * uy
+        if moving is not None:  # frozen agents solve nothing
+            valid = valid.mul_(moving.view(1, A))
+        G = torch.empty(K, 4, A, dtype=torch.float32, device=device)
+        torch.mul(lpx, valid, out=G[:, _PX])
+        torch.mul(lpy, valid, out=G[:, _PY])
+        torch.mul(dirx, valid, out=G[:, _DX])  # unused lines get direction 0
+        torch.mul(diry, valid, out=G[:, _DY])
+        X = _lp1_extras(G, r2, ox, oy, False)
+
+        # --- LP2, and LP3 on the rows where it fails
+        host = device.type in _HOST_DEVICES
+        res, _, fail = _lp2(G, X, res, False, host and A * K * K >= _LAZY_MIN, True)
+        if host:
+            idx = _lt(fail, float(K)).nonzero().squeeze(1)
+            if idx.numel():
+                res.index_copy_(1, idx, _lp3(G.index_select(2, idx), valid.index_select(1, idx),
+                                             res.index_select(1, idx), fail.index_select(0, idx),
+                                             vmax.index_select(0, idx), True))
+        else:
+            res = _lp3(G, valid, res, fail, vmax, False)
+
+    out = res.view(2, N, M)
+    if moving is not None:
+        out = torch.where(moving, out, 0.0)
+    return out.permute(2, 1, 0)
+
+
+def preferred_velocity(position: Tensor, goal: Tensor, v_pref: Tensor, time_step) -> Tensor:
+    """Velocity towards the goal at ``v_pref``, slowed so that one step never overshoots it.
+
+    position, goal: ``[..., N, 2]`` (m); v_pref: ``[..., N]`` (m/s); time_step: float or ``[..., N]`` (s).
+    Speed is ``min(v_pref, dist / time_step)`` and the velocity ``(goal - p) / dist * speed`` (the reference
+    data's rule, here in float32); 0 at the goal. Returns ``[..., N, 2]`` m/s.
+    """
+    d = goal - position
+    dist = _sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    # a tensor divisor keeps this a true division on every device (CUDA turns "/ python_float" into a
+    # multiplication by the reciprocal)
+    dt = torch.as_tensor(time_step, dtype=torch.float32, device=position.device)
+    speed = torch.minimum(v_pref, dist / dt)
+    at_goal = (dist == 0).unsqueeze(-1)
+    safe = torch.where(at_goal, 1.0, dist.unsqueeze(-1))
+    return torch.where(at_goal, 0.0, d / safe * speed.unsqueeze(-1))

@@ -1,0 +1,111 @@
+"""Throughput of the batched ORCA step on the default 27-entity scene (DESIGN §9).
+
+``python -m ebcadrl.sim.orca_bench`` prints one record per batch size.
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+
+from ebcadrl.sim.orca import orca_velocities, preferred_velocity
+
+__all__ = ["benchmark_orca", "default_scene"]
+
+
+def default_scene(batch: int, *, num_moving: int = 24, num_static: int = 3, width: float = 11.0,
+                  seed: int = 0, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
+    """A square-crossing-like scene per environment: ``batch`` environments of ``num_moving`` moving
+    entities (start and goal on opposite halves of a ``width`` m square, radius 0.1-0.6 m, v_pref
+    0.3-1.5 m/s) and ``num_static`` static discs (radius 0.3-0.7 m) near the centre, placed without
+    overlap by rejection sampling (200 tries per entity).
+
+    Returns float32 tensors ``position``/``goal`` ``[B, N, 2]`` (m), ``radius``/``v_pref`` ``[B, N]``
+    and ``static`` ``[B, N]`` bool, with ``N = num_moving + num_static`` and the static discs last.
+    """
+    g = torch.Generator().manual_seed(seed)
+    n = num_moving + num_static
+    half = width / 2
+    is_static = torch.arange(n) >= num_moving
+    radius = torch.where(is_static, 0.3 + 0.4 * torch.rand(batch, n, generator=g),
+                         0.1 + 0.5 * torch.rand(batch, n, generator=g)) + 0.01
+    v_pref = torch.where(is_static, 0.0, 0.3 + 1.2 * torch.rand(batch, n, generator=g))
+    pos = torch.zeros(batch, n, 2)
+    goal = torch.zeros(batch, n, 2)
+    side = torch.where(torch.rand(batch, n, generator=g) < 0.5, -1.0, 1.0)
+    for i in range(n):  # rejection sampling, vectorised over environments
+        todo = torch.ones(batch, dtype=torch.bool)
+        for _ in range(200):
+            cand = (torch.rand(batch, 2, generator=g) - 0.5) * (width - 1.0)
+            if i < num_moving:
+                cand[:, 1] = side[:, i] * cand[:, 1].abs()
+            else:
+                cand = cand * 0.5  # static discs around the centre, where the crossings happen
+            gap = (cand.unsqueeze(1) - pos[:, :i]).norm(dim=-1) - radius[:, :i] - radius[:, i : i + 1]
+            ok = (gap > 0.05).all(dim=1) & todo
+            pos[ok, i] = cand[ok]
+            todo &= ~ok
+            if not todo.any():
+                break
+        gx = (torch.rand(batch, generator=g) - 0.5) * (width - 1.0)
+        gy = -side[:, i] * (torch.rand(batch, generator=g) * (half - 0.5))
+        goal[:, i, 0] = torch.where(is_static[i], pos[:, i, 0], gx)
+        goal[:, i, 1] = torch.where(is_static[i], pos[:, i, 1], gy)
+    return {"position": pos.to(device), "goal": goal.to(device), "radius": radius.to(device),
+            "v_pref": v_pref.to(device), "static": is_static.expand(batch, n).contiguous().to(device)}
+
+
+def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str = "cpu", *,
+                   threads: int | None = 1, warmup: int = 3, repeats: int = 1,
+                   time_step: float = 0.25) -> list[dict]:
+    """Agent-steps per second of a crowd step (preferred velocity + ``orca_velocities`` + integration).
+
+    One agent-step is one entity (moving or static, 27 per environment) advanced by one ``time_step``.
+    ORCA parameters are the simulator's: max_neighbors 10, neighbor_dist 10 m, time_horizon 5 s,
+    static discs with full responsibility. Each batch size runs ``warmup`` steps, then ``repeats`` timed
+    windows of ``steps`` steps each on the evolving crowd; the fastest window is reported (the least
+    disturbed by other processes). ``threads`` sets ``torch.set_num_threads`` for the run (and restores it);
+    None leaves it alone. Returns one record per batch size.
+    """
+    records = []
+    old_threads = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        for B in batch_sizes:
+            scene = default_scene(B, device=device)
+            p = scene["position"]
+            v = torch.zeros_like(p)
+            n = p.shape[1]
+
+            def step(p, v, scene=scene):
+                pv = preferred_velocity(p, scene["goal"], scene["v_pref"], time_step)
+                v = orca_velocities(p, v, pv, scene["radius"], scene["v_pref"], time_step=time_step,
+                                    neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0,
+                                    static=scene["static"])
+                return p + v * time_step, v
+
+            for _ in range(warmup):
+                p, v = step(p, v)
+            best = float("inf")
+            for _ in range(max(1, repeats)):
+                if p.is_cuda:
+                    torch.cuda.synchronize(p.device)
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    p, v = step(p, v)
+                if p.is_cuda:
+                    torch.cuda.synchronize(p.device)
+                best = min(best, time.perf_counter() - t0)
+            records.append({"name": "orca_agent_steps_per_s", "batch": B, "value": B * n * steps / best,
+                            "unit": "agent-steps/s", "device": str(device)})
+    finally:
+        if threads is not None:
+            torch.set_num_threads(old_threads)
+    return records
+
+
+if __name__ == "__main__":
+    for rec in benchmark_orca(repeats=3):
+        print(f"{rec['name']} B={rec['batch']:5d} {rec['value']:12.0f} {rec['unit']} ({rec['device']})")
