@@ -43,9 +43,13 @@ class EntitiesConfig:
     """Per-type distributions; defaults are the paper's scene (8 A, 8 B, 8 C, 3 O)."""
 
     adult: EntityTypeConfig = field(default_factory=lambda: EntityTypeConfig([8, 8], [0.2, 0.4], [0.4, 0.8]))
-    bicycle: EntityTypeConfig = field(default_factory=lambda: EntityTypeConfig([8, 8], [0.3, 0.6], [0.5, 1.5]))
+    bicycle: EntityTypeConfig = field(
+        default_factory=lambda: EntityTypeConfig([8, 8], [0.3, 0.6], [0.5, 1.5])
+    )
     child: EntityTypeConfig = field(default_factory=lambda: EntityTypeConfig([8, 8], [0.1, 0.4], [0.3, 1.0]))
-    obstacle: EntityTypeConfig = field(default_factory=lambda: EntityTypeConfig([3, 3], [0.3, 0.7], [0.0, 0.0]))
+    obstacle: EntityTypeConfig = field(
+        default_factory=lambda: EntityTypeConfig([3, 3], [0.3, 0.7], [0.0, 0.0])
+    )
 
     def by_type(self) -> dict[EntityType, EntityTypeConfig]:
         """The four type configs keyed by ``EntityType``, in slot order."""

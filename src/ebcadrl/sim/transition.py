@@ -1,0 +1,69 @@
+"""One robot move scored against the crowd's known next step.
+
+This is the single code path that turns "robot at p0 takes velocity a while the entities go from their
+current to their next state" into distances, reward and outcome. The environment calls it with one
+candidate per env (``A = 1``), the one-step lookahead with all 81 candidates (``A = 81``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from ebcadrl.sim.geometry import min_distance_by_type, swept_surface_distance
+from ebcadrl.sim.reward import RewardFunction, RewardOutcome
+
+
+class MoveResult(NamedTuple):
+    """Result of candidate robot moves; every field has leading dims ``[..., A]``."""
+
+    robot_position: Tensor  # [..., A, 2] m, after the step
+    d_by_type: Tensor  # [..., A, 4] m, swept surface distance per entity type (+inf: type absent)
+    goal_distance: Tensor  # [..., A] m, after the step
+    outcome: RewardOutcome  # reward, outcome, collided_type, closest_type, discomfort: [..., A]
+
+
+def score_robot_moves(
+    reward_fn: RewardFunction,
+    *,
+    robot_position: Tensor,
+    robot_velocity: Tensor,
+    robot_goal: Tensor,
+    robot_radius: Tensor,
+    entity_position: Tensor,
+    entity_next_position: Tensor,
+    entity_radius: Tensor,
+    entity_type: Tensor,
+    present: Tensor,
+    time: Tensor,
+    d_max: Tensor,
+    time_step: float,
+) -> MoveResult:
+    """Score ``A`` candidate velocities per env.
+
+    Shapes: ``robot_position``/``robot_goal`` ``[..., 2]``; ``robot_velocity`` ``[..., A, 2]`` (m/s);
+    ``robot_radius``, ``time`` (s, at the start of the step), ``d_max`` ``[...]``; entity tensors
+    ``[..., N, 2]`` / ``[..., N]``. The entities' next positions are shared by all ``A`` candidates,
+    which is exact because the entities never see the robot's choice within the step.
+    """
+    next_robot = robot_position.unsqueeze(-2) + robot_velocity * time_step  # [..., A, 2]
+    distance = swept_surface_distance(
+        robot_position.unsqueeze(-2).unsqueeze(-2),  # [..., 1, 1, 2]
+        next_robot.unsqueeze(-2),  # [..., A, 1, 2]
+        entity_position.unsqueeze(-3),  # [..., 1, N, 2]
+        entity_next_position.unsqueeze(-3),
+        (robot_radius.unsqueeze(-1) + entity_radius).unsqueeze(-2),  # [..., 1, N]
+    )  # [..., A, N]
+    d_by_type = min_distance_by_type(distance, entity_type.unsqueeze(-2), present.unsqueeze(-2))
+    goal_distance = torch.linalg.vector_norm(next_robot - robot_goal.unsqueeze(-2), dim=-1)
+    shape = goal_distance.shape
+    outcome = reward_fn(
+        d_by_type,
+        goal_distance,
+        (time + time_step).unsqueeze(-1).expand(shape),
+        d_max.unsqueeze(-1).expand(shape),
+        robot_radius.unsqueeze(-1).expand(shape),
+    )
+    return MoveResult(next_robot, d_by_type, goal_distance, outcome)
