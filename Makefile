@@ -1,0 +1,32 @@
+# One command per job; each creates .venv first when it is missing.
+PY     := .venv/bin/python
+VENV   := .venv/.installed
+ARGS   ?=
+
+.PHONY: setup test test-slow lint bench train clean
+
+$(VENV): pyproject.toml
+	python3 -m venv .venv
+	.venv/bin/pip install -q --upgrade pip
+	.venv/bin/pip install -q -e '.[test,launchers]'
+	touch $(VENV)
+
+setup: $(VENV)
+
+test: $(VENV)
+	OMP_NUM_THREADS=1 WANDB_MODE=disabled $(PY) -m pytest -q $(ARGS)
+
+test-slow: $(VENV)
+	OMP_NUM_THREADS=1 WANDB_MODE=disabled $(PY) -m pytest -q -m slow $(ARGS)
+
+lint: $(VENV)
+	.venv/bin/ruff check src tests
+
+bench: $(VENV)
+	$(PY) -m ebcadrl.bench $(ARGS)
+
+train: $(VENV)
+	$(PY) -m ebcadrl.train +experiment=eb_cadrl $(ARGS)
+
+clean:
+	rm -rf .venv outputs multirun .pytest_cache

@@ -1,0 +1,6 @@
+backend: none
+mode: offline
+project: ebcadrl
+group: null
+name: null
+video: false

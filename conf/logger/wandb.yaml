@@ -1,0 +1,6 @@
+backend: wandb
+mode: offline
+project: ebcadrl
+group: null
+name: null
+video: true

@@ -1,0 +1,4 @@
+# One-step lookahead over the 81 holonomic actions.
+human_model: oracle
+precision: float32
+bootstrap_terminal: true

@@ -1,0 +1,187 @@
+"""The structured configuration: one dataclass schema per Hydra group, registered in a ConfigStore.
+
+``conf/config.yaml`` puts ``config_schema`` first in its defaults list, so every value merged from the
+group files, experiment presets or the command line is checked against these types: a misspelled key
+or a wrong type fails at start with the key's name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from ebcadrl.models.factory import ModelConfig, build_value_network
+from ebcadrl.policy.lookahead import PolicyConfig, validate_policy
+from ebcadrl.sim.entities import EntitiesConfig
+from ebcadrl.sim.env import EnvConfig, validate_env
+from ebcadrl.sim.reward import RewardConfig, validate_reward
+from ebcadrl.sim.scenarios import sample_scenes, validate_scenario
+
+
+@dataclass
+class AlgoConfig:
+    """Imitation learning then Parallel Deep V-learning (paper §3.3, DESIGN §5). Episode counts are
+    finished episodes over all parallel envs."""
+
+    gamma: float = 0.9  # per second of travel at v_pref: the per-step discount is gamma ** (dt * v_pref)
+    # imitation phase (ORCA demonstrations, Monte-Carlo labels)
+    il_episodes: int = 3000
+    il_epochs: int = 50
+    il_lr: float = 0.01
+    # RL phase
+    episodes: int = 50000
+    lr: float = 1e-3
+    momentum: float = 0.9
+    batch_size: int = 100
+    updates_per_episode: int = 100
+    replay_capacity: int = 100_000
+    target_update_episodes: int = 64
+    eps_start: float = 0.5
+    eps_end: float = 0.05
+    eps_decay_episodes: int = 25_000
+    labels: str = "store"  # store: TD labels when transitions are stored (Algorithm 2); sample: at sampling
+    loss: str = "l2"
+
+
+@dataclass
+class WeightedScoreConfig:
+    """WS = SR − Σ_type weight·CR(type) (paper eq. weighted_score)."""
+
+    adult: float = 1.0
+    bicycle: float = 2.0
+    child: float = 4.0
+    obstacle: float = 0.5
+
+
+@dataclass
+class TrainerConfig:
+    """Where and how the loop runs: device, threads, workers, evaluation and checkpoint cadence."""
+
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    threads: int = 1
+    num_workers: int = 1  # >1: the collector runs a ParallelEnv of num_workers batched envs
+    steps_per_batch: int = 1  # env steps per env per collector batch
+    eval_num_envs: int = 100
+    val_every_episodes: int = 1024
+    val_episodes: int = 500
+    test_episodes: int = 1000
+    checkpoint_every_episodes: int = 256
+    log_every_episodes: int = 64  # training metrics are summarised over windows of this many episodes
+    progress: bool = True
+    ws: WeightedScoreConfig = field(default_factory=WeightedScoreConfig)
+
+
+@dataclass
+class LoggerConfig:
+    """One TorchRL logger; ``backend`` wandb (offline unless ``mode=online``), csv, tensorboard or none."""
+
+    backend: str = "wandb"
+    mode: str = "offline"
+    project: str = "ebcadrl"
+    group: str | None = None
+    name: str | None = None
+    video: bool = True
+
+
+@dataclass
+class Config:
+    """The whole run. ``method`` names the preset (a label for tables and logs)."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    entities: EntitiesConfig = field(default_factory=EntitiesConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    method: str = "eb_cadrl"
+    seed: int = 0
+    resume: bool = False
+
+
+LOGGER_BACKENDS = ("wandb", "csv", "tensorboard", "none")
+SCENE_TRIALS = 32
+
+
+def validate_config(cfg: Config) -> None:
+    """Check the whole run before anything is built; ``ValueError`` names the offending key."""
+    validate_env(cfg.env)
+    validate_scenario(cfg.env.scenario, cfg.entities, cfg.env.robot)  # also checks ``entities``
+    # A trial placement: a scene too crowded to place fails here, with the setting's name, not mid-run.
+    sample_scenes(
+        torch.arange(SCENE_TRIALS),
+        seed=0,
+        entities=cfg.entities,
+        robot=cfg.env.robot,
+        scenario=cfg.env.scenario,
+    )
+    validate_reward(cfg.reward)
+    if cfg.reward.time_bonus and cfg.reward.t_pref >= cfg.env.time_limit:
+        raise ValueError(
+            f"reward.t_pref ({cfg.reward.t_pref}) must be < env.time_limit ({cfg.env.time_limit})"
+        )
+    validate_policy(cfg.policy)
+    build_value_network(cfg.model)  # checks model.name, the widths and a model.init_from checkpoint
+    a, t = cfg.algo, cfg.trainer
+    positive = {
+        "algo.il_episodes": a.il_episodes,
+        "algo.episodes": a.episodes,
+        "algo.batch_size": a.batch_size,
+        "algo.replay_capacity": a.replay_capacity,
+        "algo.target_update_episodes": a.target_update_episodes,
+        "trainer.threads": t.threads,
+        "trainer.num_workers": t.num_workers,
+        "trainer.steps_per_batch": t.steps_per_batch,
+        "trainer.eval_num_envs": t.eval_num_envs,
+        "trainer.val_every_episodes": t.val_every_episodes,
+        "trainer.val_episodes": t.val_episodes,
+        "trainer.test_episodes": t.test_episodes,
+        "trainer.log_every_episodes": t.log_every_episodes,
+        "trainer.checkpoint_every_episodes": t.checkpoint_every_episodes,
+    }
+    for key, value in positive.items():
+        if value < 1:
+            raise ValueError(f"{key} must be >= 1, got {value}")
+    for key, value in {
+        "algo.il_epochs": a.il_epochs,
+        "algo.updates_per_episode": a.updates_per_episode,
+        "algo.eps_decay_episodes": a.eps_decay_episodes,
+    }.items():
+        if value < 0:
+            raise ValueError(f"{key} must be >= 0, got {value}")
+    if not 0 < a.gamma <= 1:
+        raise ValueError(f"algo.gamma must be in (0, 1], got {a.gamma}")
+    for key, value in {"algo.lr": a.lr, "algo.il_lr": a.il_lr}.items():
+        if not value > 0:
+            raise ValueError(f"{key} must be positive, got {value}")
+    for key, value in {"algo.eps_start": a.eps_start, "algo.eps_end": a.eps_end}.items():
+        if not 0 <= value <= 1:
+            raise ValueError(f"{key} must be in [0, 1], got {value}")
+    if a.labels not in ("store", "sample"):
+        raise ValueError(f"algo.labels must be 'store' or 'sample', got {a.labels!r}")
+    if a.loss not in ("l2", "smooth_l1"):
+        raise ValueError(f"algo.loss must be 'l2' or 'smooth_l1', got {a.loss!r}")
+    if a.replay_capacity < a.batch_size:
+        raise ValueError(
+            f"algo.replay_capacity ({a.replay_capacity}) must be >= algo.batch_size ({a.batch_size})"
+        )
+    if cfg.logger.backend not in LOGGER_BACKENDS:
+        raise ValueError(f"logger.backend must be one of {LOGGER_BACKENDS}, got {cfg.logger.backend!r}")
+
+
+def register_configs() -> None:
+    """Register the schema under the name ``config_schema`` (idempotent)."""
+    ConfigStore.instance().store(name="config_schema", node=Config)
+
+
+def to_objects(cfg: DictConfig | Config) -> Config:
+    """The typed ``Config`` dataclass tree of a (validated) DictConfig."""
+    if isinstance(cfg, Config):
+        return cfg
+    obj: Any = OmegaConf.to_object(cfg)
+    return obj

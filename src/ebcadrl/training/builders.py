@@ -1,0 +1,175 @@
+"""Builders: one function per component, from the typed config (the sota-implementations shape)."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from torch import nn
+from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+from torchrl.envs import EnvBase, ParallelEnv
+from torchrl.modules import EGreedyModule
+
+from ebcadrl.config import Config, validate_config
+from ebcadrl.models.factory import build_value_network
+from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
+from ebcadrl.policy.lookahead import OneStepLookahead
+from ebcadrl.policy.orca_robot import OrcaRobotPolicy
+from ebcadrl.sim.env import CrowdNavEnv
+from ebcadrl.training.loggers import make_logger
+from ebcadrl.training.trainer import Trainer
+
+
+def resolve_device(name: str) -> torch.device:
+    """``trainer.device``: ``auto`` picks CUDA when present, else the named device."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"trainer.device={name!r} but CUDA is not available")
+    return device
+
+
+def configure_torch(cfg: Config) -> None:
+    """Threads and seed (``trainer.threads``, ``seed``) for this process."""
+    if cfg.trainer.threads < 1:
+        raise ValueError(f"trainer.threads must be >= 1, got {cfg.trainer.threads}")
+    torch.set_num_threads(cfg.trainer.threads)
+    torch.manual_seed(cfg.seed)
+
+
+def make_env(
+    cfg: Config,
+    *,
+    split: str,
+    num_envs: int,
+    device: torch.device | str = "cpu",
+    action_mode: str = "discrete",
+    seed: int | None = None,
+) -> CrowdNavEnv:
+    """A batched ``CrowdNavEnv`` of ``num_envs`` scenes of ``split``."""
+    return CrowdNavEnv(
+        cfg.env,
+        cfg.entities,
+        cfg.reward,
+        num_envs=num_envs,
+        split=split,
+        action_mode=action_mode,
+        device=device,
+        seed=cfg.seed if seed is None else seed,
+    )
+
+
+def _worker_env(cfg: Config, num_envs: int, threads: int) -> CrowdNavEnv:
+    torch.set_num_threads(threads)
+    return make_env(cfg, split="train", num_envs=num_envs)
+
+
+def make_train_env(cfg: Config, device: torch.device) -> EnvBase:
+    """The training env: one batched env, or a ``ParallelEnv`` of ``trainer.num_workers`` of them."""
+    workers = cfg.trainer.num_workers
+    if workers < 1:
+        raise ValueError(f"trainer.num_workers must be >= 1, got {workers}")
+    if workers == 1:
+        return make_env(cfg, split="train", num_envs=cfg.env.num_envs, device=device)
+    env = ParallelEnv(
+        workers, functools.partial(_worker_env, cfg, cfg.env.num_envs, cfg.trainer.threads), device=device
+    )
+    env.set_seed(cfg.seed)
+    return env
+
+
+def discount_of(cfg: Config) -> float:
+    """The per-step discount γ̄ = γ^(Δt·v_pref)."""
+    return step_discount(cfg.algo.gamma, cfg.env.time_step, cfg.env.robot.v_pref)
+
+
+def make_value_network(cfg: Config, device: torch.device) -> nn.Module:
+    """The configured value network (``build_value_network`` loads ``model.init_from`` when set)."""
+    return build_value_network(cfg.model).to(device)
+
+
+def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> OneStepLookahead:
+    """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward."""
+    return OneStepLookahead(
+        value_network,
+        env.reward_fn,
+        env.actions,
+        time_step=cfg.env.time_step,
+        discount=discount_of(cfg),
+        human_model=cfg.policy.human_model,
+        precision=cfg.policy.precision,
+        bootstrap_terminal=cfg.policy.bootstrap_terminal,
+    ).to(env.device)
+
+
+def make_exploration(cfg: Config, env: CrowdNavEnv) -> EGreedyModule:
+    """ε-greedy over the actions (ε is set per episode count by the trainer)."""
+    a = cfg.algo
+    return EGreedyModule(
+        spec=env.action_spec_unbatched, eps_init=a.eps_start, eps_end=a.eps_end, annealing_num_steps=1
+    ).to(env.device)
+
+
+def make_replay_buffer(cfg: Config, device: torch.device) -> TensorDictReplayBuffer:
+    """Uniform replay of ``algo.replay_capacity`` transitions, batches of ``algo.batch_size``."""
+    a = cfg.algo
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(a.replay_capacity, device=device),
+        sampler=RandomSampler(),
+        batch_size=a.batch_size,
+    )
+
+
+def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> Trainer:
+    """Every component of a training job, top to bottom."""
+    a, t = cfg.algo, cfg.trainer
+    validate_config(cfg)
+    device = resolve_device(t.device)
+    train_env = make_train_env(cfg, device)
+    eval_envs = min(t.eval_num_envs, max(t.val_episodes, t.test_episodes))
+    val_env = make_env(cfg, split="val", num_envs=min(eval_envs, t.val_episodes), device=device)
+    test_env = make_env(cfg, split="test", num_envs=min(eval_envs, t.test_episodes), device=device)
+    demo_env = make_env(
+        cfg,
+        split="train",
+        num_envs=cfg.env.num_envs,
+        device=device,
+        action_mode="velocity",
+        seed=cfg.seed + 1_000_003,
+    )
+    value_network = make_value_network(cfg, device)
+    lookahead = make_lookahead(cfg, value_network, val_env)
+    loss = VLearningLoss(value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss).to(device)
+    updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
+    optimizer = torch.optim.SGD(loss.parameters(), lr=a.lr, momentum=a.momentum)
+    logger = make_logger(
+        cfg.logger.backend,
+        run_dir,
+        name=cfg.logger.name or f"{cfg.method}-{run_dir.name}",
+        mode=cfg.logger.mode,
+        project=cfg.logger.project,
+        group=cfg.logger.group or sweep_group,
+        config=asdict(cfg),
+    )
+    return Trainer(
+        cfg,
+        run_dir=run_dir,
+        train_env=train_env,
+        demo_env=demo_env,
+        val_env=val_env,
+        test_env=test_env,
+        value_network=value_network,
+        lookahead=lookahead,
+        egreedy=make_exploration(cfg, val_env),
+        demonstrator=OrcaRobotPolicy(cfg.env.orca, time_step=cfg.env.time_step),
+        loss=loss,
+        target_updater=updater,
+        optimizer=optimizer,
+        replay=make_replay_buffer(cfg, device),
+        logger=logger,
+        discount=discount_of(cfg),
+        device=device,
+    )

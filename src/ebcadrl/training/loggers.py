@@ -1,0 +1,79 @@
+"""The one logger factory (DESIGN §7): W&B (offline by default), CSV, TensorBoard or none."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from torchrl.record.loggers import Logger, get_logger
+
+BACKENDS = ("wandb", "csv", "tensorboard", "none")
+WANDB_MODES = ("offline", "online", "disabled")
+
+
+def make_logger(
+    backend: str,
+    run_dir: str | Path,
+    *,
+    name: str,
+    mode: str = "offline",
+    project: str = "ebcadrl",
+    group: str | None = None,
+    config: dict[str, Any] | None = None,
+    run_id: str | None = None,
+) -> Logger | None:
+    """A TorchRL logger writing under ``run_dir`` (``logger.backend``, ``logger.mode`` …).
+
+    W&B: ``mode=offline`` keeps everything in ``run_dir/wandb`` (upload later with ``wandb sync``),
+    ``online`` streams, ``disabled`` writes nothing. ``run_id`` re-attaches a resumed run to its W&B run.
+    Returns ``None`` for ``none``.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"logger.backend must be one of {BACKENDS}, got {backend!r}")
+    run_dir = Path(run_dir)
+    if backend == "none":
+        return None
+    if backend == "wandb":
+        if mode not in WANDB_MODES:
+            raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {mode!r}")
+        if os.environ.get("WANDB_MODE") == "disabled":
+            mode = "disabled"
+        kwargs: dict[str, Any] = {
+            "project": project,
+            "group": group,
+            "config": config or {},
+            "mode": mode,
+            "log_env_packages": False,
+        }
+        if run_id is not None:
+            kwargs["id"] = run_id
+        return get_logger("wandb", logger_name=str(run_dir), experiment_name=name, wandb_kwargs=kwargs)
+    logger = get_logger(backend, logger_name=str(run_dir / backend), experiment_name=name)
+    if config:
+        logger.log_hparams(config)
+    return logger
+
+
+def log_scalars(logger: Logger | None, values: dict[str, float], step: int) -> None:
+    """Log a flat dict of numbers at ``step`` in one call (one W&B history row); skips non-numbers."""
+    if logger is None:
+        return
+    numbers = {k: float(v) for k, v in values.items() if isinstance(v, (int, float))}
+    if numbers:
+        logger.log_metrics(numbers, step=step)
+
+
+def logger_run_id(logger: Logger | None) -> str | None:
+    """The W&B run id (to resume into the same run), else ``None``."""
+    if logger is None or type(logger).__name__ != "WandbLogger":
+        return None
+    return getattr(logger.experiment, "id", None)
+
+
+def close_logger(logger: Logger | None) -> None:
+    """Finish the run: a Hydra multirun shares one process, and an unfinished W&B run would be reused."""
+    if logger is None:
+        return
+    if type(logger).__name__ == "WandbLogger":
+        logger.experiment.finish()

@@ -1,0 +1,374 @@
+"""The training loop: imitation, then Parallel Deep V-learning with validation, checkpoints and resume.
+
+``Trainer`` owns the built components (envs, networks, loss, optimizer, replay buffer, logger) and
+the counters; ``ebcadrl.train`` builds them top to bottom and calls ``Trainer.run``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import TensorDictReplayBuffer
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import HardUpdate
+from torchrl.record.loggers import Logger
+from tqdm.auto import tqdm
+
+from ebcadrl.config import Config
+from ebcadrl.metrics import EpisodeTracker, summarize, write_episodes_csv
+from ebcadrl.objectives.v_learning import VLearningLoss
+from ebcadrl.policy.lookahead import OneStepLookahead
+from ebcadrl.sim.env import CrowdNavEnv
+from ebcadrl.training.checkpoint import load_checkpoint, rng_state, save_atomic, set_rng_state
+from ebcadrl.training.evaluation import evaluate_policy
+from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
+from ebcadrl.training.loggers import log_scalars, logger_run_id
+from ebcadrl.training.transitions import state_features  # noqa: F401  (re-exported for callers)
+
+TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
+
+
+@dataclass
+class Counters:
+    """Progress of a run; saved in every checkpoint."""
+
+    il_done: bool = False
+    episodes: int = 0  # finished RL episodes, all envs together
+    updates: int = 0
+    env_steps: int = 0
+    best_ws: float = -math.inf
+    best_episode: int = -1
+    next_validation: int = 0
+    next_checkpoint: int = 0
+
+
+def epsilon_at(episode: int, start: float, end: float, decay_episodes: int) -> float:
+    """Linear ε schedule: ``start`` at episode 0 to ``end`` at ``decay_episodes``, then ``end``."""
+    if decay_episodes <= 0:
+        return end
+    frac = min(max(episode / decay_episodes, 0.0), 1.0)
+    return start + frac * (end - start)
+
+
+class Trainer:
+    """Runs one training job in ``run_dir`` (see the module docstring)."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        *,
+        run_dir: Path,
+        train_env: Any,
+        demo_env: CrowdNavEnv,
+        val_env: CrowdNavEnv,
+        test_env: CrowdNavEnv,
+        value_network: nn.Module,
+        lookahead: OneStepLookahead,
+        egreedy: EGreedyModule,
+        demonstrator: Any,
+        loss: VLearningLoss,
+        target_updater: HardUpdate,
+        optimizer: torch.optim.Optimizer,
+        replay: TensorDictReplayBuffer,
+        logger: Logger | None,
+        discount: float,
+        device: torch.device,
+    ) -> None:
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.train_env, self.demo_env, self.val_env, self.test_env = train_env, demo_env, val_env, test_env
+        self.value_network, self.lookahead, self.egreedy = value_network, lookahead, egreedy
+        self.explorer = TensorDictSequential(lookahead, egreedy)
+        self.demonstrator = demonstrator
+        self.loss, self.target_updater, self.optimizer = loss, target_updater, optimizer
+        self.replay, self.logger = replay, logger
+        self.discount, self.device = discount, device
+        self.entity_type = bool(getattr(value_network, "entity_type", True))
+        self.counters = Counters(
+            next_validation=cfg.trainer.val_every_episodes,
+            next_checkpoint=cfg.trainer.checkpoint_every_episodes,
+        )
+        self.ckpt_dir = self.run_dir / "checkpoints"
+        self.ws_weights = asdict(cfg.trainer.ws)
+        self._pending_rng: dict | None = None
+
+    # ------------------------------------------------------------------ paths
+    @property
+    def last_path(self) -> Path:
+        return self.ckpt_dir / "last.pt"
+
+    @property
+    def best_path(self) -> Path:
+        return self.ckpt_dir / "best.pt"
+
+    # ------------------------------------------------------------ checkpoints
+    def save(self) -> None:
+        """Write ``checkpoints/last.pt`` atomically: model, target, optimizer, replay, counters, RNG,
+        the training envs' simulator state and the logger's run id."""
+        state: dict[str, Any] = {
+            "method": self.cfg.method,
+            "value_network": self.value_network.state_dict(),
+            "loss": self.loss.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "replay": self.replay.state_dict(),
+            "counters": asdict(self.counters),
+            "epsilon": float(self.egreedy.eps),
+            "rng": rng_state(),
+            "logger_id": logger_run_id(self.logger),
+        }
+        if isinstance(self.train_env, CrowdNavEnv) and self.train_env._state is not None:
+            state["simulator"] = self.train_env.simulator_state()
+        save_atomic(state, self.last_path)
+
+    def load(self, path: Path) -> None:
+        """Restore everything ``save`` wrote (call before the collector is created)."""
+        state = load_checkpoint(path, map_location=self.device)
+        if state.get("method") != self.cfg.method:
+            raise ValueError(
+                f"checkpoint {path} is from method {state.get('method')!r}, this run is {self.cfg.method!r}"
+            )
+        self.value_network.load_state_dict(state["value_network"])
+        self.loss.load_state_dict(state["loss"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.replay.load_state_dict(state["replay"])
+        self.counters = Counters(**state["counters"])
+        self.egreedy.eps.fill_(state["epsilon"])
+        if "simulator" in state and isinstance(self.train_env, CrowdNavEnv):
+            self.train_env.restore_simulator_state(state["simulator"])
+        self._pending_rng = state["rng"]  # applied once the collector exists (building it draws numbers)
+        # Rows a killed run logged after this checkpoint will be logged again: drop them.
+        for name in ("train.csv", "val.csv"):
+            self._truncate_csv(self.run_dir / "metrics" / name, self.counters.episodes)
+
+    # --------------------------------------------------------------- phases
+    def imitation(self) -> dict[str, float]:
+        """Demonstrations by the ORCA robot, Monte-Carlo labels, fit; fills the replay buffer."""
+        a = self.cfg.algo
+        data, records = collect_demonstrations(
+            self.demo_env,
+            self.demonstrator,
+            a.il_episodes,
+            entity_type=self.entity_type,
+            discount=self.discount,
+            progress=self.cfg.trainer.progress,
+        )
+        losses = fit_value_network(
+            self.value_network,
+            data,
+            epochs=a.il_epochs,
+            lr=a.il_lr,
+            momentum=a.momentum,
+            batch_size=a.batch_size,
+            progress=self.cfg.trainer.progress,
+        )
+        demonstrations = data[-a.replay_capacity :]
+        if a.labels == "sample":  # RL transitions carry no stored label in this mode
+            demonstrations = demonstrations.exclude("value_target")
+        self.replay.extend(demonstrations.to(self.replay.storage.device))
+        with warnings.catch_warnings():  # HardUpdate warns on a second init_; the copy is what we want
+            warnings.simplefilter("ignore", UserWarning)
+            self.target_updater.init_()
+        demo = summarize(records, self.ws_weights)
+        metrics = {f"il/{k}": demo[k] for k in ("SR", "CR", "Time")}
+        metrics["il/final_loss"] = losses[-1] if losses else math.nan
+        metrics["il/states"] = float(data.batch_size[0])
+        log_scalars(self.logger, metrics, step=0)
+        return metrics
+
+    def validate(self) -> dict[str, float]:
+        """Greedy evaluation on the fixed validation scenes; keeps the best model by WS."""
+        t = self.cfg.trainer
+        _, summary = evaluate_policy(
+            self.val_env,
+            self.lookahead,
+            t.val_episodes,
+            discount=self.discount,
+            ws_weights=self.ws_weights,
+            progress=t.progress,
+            desc="validation",
+        )
+        c = self.counters
+        if summary["WS"] > c.best_ws:
+            c.best_ws, c.best_episode = summary["WS"], c.episodes
+            save_atomic(
+                {
+                    "method": self.cfg.method,
+                    "value_network": self.value_network.state_dict(),
+                    "episode": c.episodes,
+                    "val": summary,
+                },
+                self.best_path,
+            )
+        self._append_csv(self.run_dir / "metrics" / "val.csv", {"episode": c.episodes, **summary})
+        log_scalars(self.logger, {f"val/{k}": v for k, v in summary.items()}, step=c.episodes)
+        return summary
+
+    def test(self) -> dict[str, float]:
+        """Evaluate the best model (or the last, if none was validated) on the test scenes."""
+        if self.best_path.is_file():
+            self.value_network.load_state_dict(load_checkpoint(self.best_path, self.device)["value_network"])
+        t = self.cfg.trainer
+        records, summary = evaluate_policy(
+            self.test_env,
+            self.lookahead,
+            t.test_episodes,
+            discount=self.discount,
+            ws_weights=self.ws_weights,
+            progress=t.progress,
+            desc="test",
+        )
+        out = self.run_dir / "eval" / "test"
+        write_episodes_csv(records, out / "episodes.csv")
+        (out / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+        log_scalars(self.logger, {f"test/{k}": v for k, v in summary.items()}, step=self.counters.episodes)
+        return summary
+
+    def reinforcement(self) -> None:
+        """Parallel Deep V-learning: collect with the ε-greedy lookahead, store TD-labelled transitions,
+        ``updates_per_episode`` SGD batches per finished episode, validate and checkpoint on schedule."""
+        a, t, c = self.cfg.algo, self.cfg.trainer, self.counters
+        env = self.train_env
+        num_rows = env.batch_size.numel()
+        collector = Collector(
+            env,
+            self.explorer,
+            frames_per_batch=num_rows * t.steps_per_batch,
+            total_frames=-1,
+            device=self.device,
+            auto_register_policy_transforms=False,
+        )
+        if self._pending_rng is not None:
+            set_rng_state(self._pending_rng)
+            self._pending_rng = None
+        tracker = EpisodeTracker(
+            num_rows,
+            time_step=self.cfg.env.time_step,
+            discount=self.discount,
+            keep_danger_values=False,
+            device=self.device,
+        )
+        bar = tqdm(
+            total=a.episodes,
+            initial=min(c.episodes, a.episodes),
+            desc=self.cfg.method,
+            disable=not t.progress,
+            unit="ep",
+            dynamic_ncols=True,
+        )
+        postfix: dict[str, str] = {}
+        window: list = []  # finished training episodes not yet logged
+        acting_s = updating_s = 0.0
+        session_steps = session_updates = 0
+        tick = time.perf_counter()
+        try:
+            for batch in collector:
+                if c.episodes >= a.episodes:
+                    break
+                acting_s += time.perf_counter() - tick
+                tick = time.perf_counter()
+                rollout = batch.reshape(num_rows, -1)
+                transitions = transitions_from_step(rollout.reshape(-1), self.entity_type)
+                if a.labels == "store":
+                    transitions["value_target"] = self.loss.td_targets(transitions)
+                self.replay.extend(transitions)
+                records = tracker.update_rollout(rollout)
+                c.env_steps += rollout.numel()
+                session_steps += rollout.numel()
+                for _ in range(len(records) * a.updates_per_episode):
+                    self._update()
+                session_updates += len(records) * a.updates_per_episode
+                c.episodes += len(records)
+                updating_s += time.perf_counter() - tick
+                self.egreedy.eps.fill_(epsilon_at(c.episodes, a.eps_start, a.eps_end, a.eps_decay_episodes))
+                window += records
+                if len(window) >= t.log_every_episodes:
+                    self._log_training(window, session_steps, session_updates, acting_s, updating_s)
+                    window = []
+                bar.update(min(c.episodes, a.episodes) - bar.n)
+                if c.episodes >= c.next_validation or c.episodes >= a.episodes:
+                    val = self.validate()
+                    c.next_validation = (c.episodes // t.val_every_episodes + 1) * t.val_every_episodes
+                    postfix.update(SR=f"{val['SR']:.2f}", CR=f"{val['CR']:.2f}", WS=f"{val['WS']:.2f}")
+                if c.episodes >= c.next_checkpoint or c.episodes >= a.episodes:
+                    every = t.checkpoint_every_episodes
+                    c.next_checkpoint = (c.episodes // every + 1) * every
+                    self.save()
+                bar.set_postfix(eps=f"{float(self.egreedy.eps):.3f}", **postfix)
+                tick = time.perf_counter()
+                if c.episodes >= a.episodes:
+                    break
+        finally:
+            bar.close()
+            collector.shutdown(close_env=False)
+
+    def _log_training(
+        self, records: list, steps: int, updates: int, acting_s: float, updating_s: float
+    ) -> None:
+        """Training-episode metrics of the last window (``train/``) and this process's throughput
+        (``perf/``: ``steps`` env steps and ``updates`` SGD steps in ``acting_s + updating_s`` seconds),
+        to the logger and ``metrics/train.csv``."""
+        c = self.counters
+        train = summarize(records, self.ws_weights, n_boot=0)
+        row = {f"train/{k}": train[k] for k in ("SR", "CR", "WS", "discounted_return", "Time")}
+        row["train/epsilon"] = float(self.egreedy.eps)
+        row["perf/env_steps_per_s"] = steps / max(acting_s + updating_s, 1e-9)
+        row["perf/updates_per_s"] = updates / max(updating_s, 1e-9)
+        row["perf/acting_s"], row["perf/updating_s"] = acting_s, updating_s
+        log_scalars(self.logger, row, step=c.episodes)
+        self._append_csv(self.run_dir / "metrics" / "train.csv", {"episode": c.episodes, **row})
+
+    def _update(self) -> None:
+        """One SGD step on a replay batch, then the target updater's step."""
+        batch = self.replay.sample()
+        loss = self.loss(batch)["loss_value"]
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.target_updater.step()
+        self.counters.updates += 1
+
+    def run(self) -> dict[str, float]:
+        """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
+        if self.cfg.resume and self.last_path.is_file():
+            self.load(self.last_path)
+        if not self.counters.il_done:  # the first checkpoint is written right after imitation
+            self.imitation()
+            self.validate()  # episode 0: the imitation start, the first point of the curves
+            self.counters.il_done = True
+            self.save()
+        if self.counters.episodes < self.cfg.algo.episodes:
+            self.reinforcement()
+        return self.test()
+
+    @staticmethod
+    def _truncate_csv(path: Path, last_episode: int) -> None:
+        """Keep the rows of ``path`` whose ``episode`` is at most ``last_episode``."""
+        if not path.is_file():
+            return
+        with path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            fields, rows = reader.fieldnames or [], [r for r in reader if int(r["episode"]) <= last_episode]
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    @staticmethod
+    def _append_csv(path: Path, row: dict[str, Any]) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)

@@ -1,0 +1,227 @@
+"""The training pipeline end to end: presets, the CLI, config errors, kill-and-resume, workers, W&B."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ConfigKeyError, ValidationError
+
+from ebcadrl.config import register_configs, to_objects, validate_config
+from ebcadrl.train import CONF_DIR, run
+
+REPO = Path(__file__).resolve().parents[1]
+METHODS = ["eb_cadrl", "eb_cadrl_no_type", "sarl", "sarl_gp", "cadrl", "lstm_rl"]
+# Each smoke job in seconds: 8 demonstrations, 12 RL episodes, 4 validation and test episodes.
+FAST = [
+    "algo.episodes=12",
+    "trainer.val_every_episodes=6",
+    "trainer.val_episodes=4",
+    "trainer.test_episodes=4",
+]
+
+register_configs()
+
+
+def compose_cfg(*overrides: str):
+    with initialize_config_dir(version_base="1.3", config_dir=CONF_DIR):
+        return to_objects(compose(config_name="config", overrides=list(overrides)))
+
+
+def cli(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
+    environ = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1", **(env or {})}
+    return subprocess.Popen(
+        [sys.executable, "-m", "ebcadrl.train", *args],
+        cwd=REPO,
+        env=environ,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kwargs,
+    )
+
+
+def finish(proc: subprocess.Popen, timeout: float = 300) -> str:
+    out, _ = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, out[-3000:]
+    return out
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_preset_trains_end_to_end(method, tmp_path):
+    cfg = compose_cfg(f"+experiment=[{method},smoke]", *FAST)
+    assert cfg.method == method
+    summary = run(cfg, tmp_path)
+    assert (tmp_path / "checkpoints" / "last.pt").is_file() and (
+        tmp_path / "checkpoints" / "best.pt"
+    ).is_file()
+    metrics = json.loads((tmp_path / "eval" / "test" / "metrics.json").read_text())
+    assert metrics["episodes"] == 4 and metrics["SR"] == summary["SR"]
+    assert (tmp_path / "eval" / "test" / "episodes.csv").read_text().count("\n") == 5
+    assert (tmp_path / "metrics" / "val.csv").is_file()
+    state = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
+    assert state["counters"]["episodes"] >= 12 and state["counters"]["il_done"]
+    assert state["counters"]["updates"] == 4 * state["counters"]["episodes"]
+
+
+def test_presets_set_the_paper_methods():
+    eb = compose_cfg("+experiment=eb_cadrl")
+    assert eb.model.entity_type and eb.reward.collision.child == -2.0 and eb.algo.episodes == 50_000
+    assert eb.entities.bicycle.count == [8, 8] and eb.env.time_limit == 35.0
+    gp = compose_cfg("+experiment=sarl_gp")
+    assert not gp.model.entity_type and gp.reward.collision.child == -0.25 and gp.reward.proximity
+    sarl = compose_cfg("+experiment=sarl")
+    assert not sarl.reward.time_bonus and not sarl.reward.proximity
+    swept = compose_cfg(
+        "+experiment=eb_cadrl", "reward.collision.child=-4", "reward.discomfort.bicycle.distance=0.3"
+    )
+    assert swept.reward.collision.child == -4 and swept.reward.discomfort.bicycle.distance == 0.3
+
+
+def test_cli_smoke_run_and_printed_config(tmp_path):
+    start = time.perf_counter()
+    out = finish(cli("+experiment=smoke", f"hydra.run.dir={tmp_path}"))
+    assert time.perf_counter() - start < 120  # the issue asks for well under a minute; generous on CI
+    assert "test (eb_cadrl)" in out
+    assert (tmp_path / "config.yaml").is_file() and (tmp_path / ".hydra" / "overrides.yaml").is_file()
+    printed = finish(cli("--cfg", "job", "+experiment=eb_cadrl"))
+    assert "collision:" in printed and "entity_type: true" in printed
+
+
+@pytest.mark.parametrize(
+    ("overrides", "error", "match"),
+    [
+        (["reward.colision.child=-4"], ConfigCompositionException, "colision"),
+        (["env.time_step=fast"], ConfigCompositionException, "time_step"),
+        (["entities.dragon.count=[1,2]"], ConfigCompositionException, "dragon"),
+        (["entities.child.count=[-1,3]"], ValueError, "entities.child.count"),
+        (["entities.child.count=[4,2]"], ValueError, "entities.child.count"),
+        (["entities.child.count=[120,120]"], ValueError, "entities.child.count"),
+        (["model.name=transformer"], ValueError, "model.name"),
+        (["algo.labels=later"], ValueError, "algo.labels"),
+        (["policy.human_model=psychic"], ValueError, "policy.human_model"),
+    ],
+)
+def test_bad_configuration_names_the_key(overrides, error, match):
+    with pytest.raises(error) as info:
+        validate_config(compose_cfg("+experiment=smoke", *overrides))
+    text = str(info.value) + str(getattr(info.value, "__cause__", "") or "")
+    assert match in text
+    if error is ConfigCompositionException:
+        assert isinstance(info.value.__cause__, (ConfigKeyError, ValidationError))
+
+
+def test_init_from_a_checkpoint_of_another_model_fails_clearly(ebcadrl_reference):
+    path = ebcadrl_reference / "sarl-gp_rl_model_val_state_dict.pt"  # 13 inputs; EB-CADRL takes 17
+    with pytest.raises(ValueError, match=r"model.init_from.*mlp1.0.weight.*\[300, 13\]"):
+        validate_config(compose_cfg("+experiment=eb_cadrl", f"model.init_from={path}"))
+    ok = compose_cfg("+experiment=sarl_gp", f"model.init_from={path}")
+    validate_config(ok)  # the matching model loads
+
+
+def _last_state(run_dir: Path) -> dict:
+    return torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
+
+
+def test_killed_run_resumes_to_the_same_result(tmp_path):
+    """SIGKILL a run after its first RL checkpoint; ``resume=true`` ends exactly where an
+    uninterrupted run with the same seed ends (model, target, optimizer state, counters, test)."""
+    args = ["+experiment=smoke", "algo.episodes=40", "trainer.val_every_episodes=20"]
+    full, broken = tmp_path / "full", tmp_path / "broken"
+    finish(cli(*args, f"hydra.run.dir={full}"))
+
+    proc = cli(*args, f"hydra.run.dir={broken}")
+    ckpt = broken / "checkpoints" / "last.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if ckpt.is_file():
+            try:
+                if _last_state(broken)["counters"]["episodes"] >= 8:
+                    break
+            except (RuntimeError, EOFError):  # replaced between is_file and load: try again
+                pass
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = _last_state(broken)["counters"]["episodes"]
+    assert 8 <= killed_at < 40
+
+    finish(cli(*args, f"hydra.run.dir={broken}", "resume=true"))
+    a, b = _last_state(full), _last_state(broken)
+    assert a["counters"] == b["counters"]
+    for key in a["value_network"]:
+        assert torch.equal(a["value_network"][key], b["value_network"][key]), key
+    for key in a["loss"]:
+        assert torch.equal(a["loss"][key], b["loss"][key]), key
+    test_a = json.loads((full / "eval" / "test" / "metrics.json").read_text())
+    test_b = json.loads((broken / "eval" / "test" / "metrics.json").read_text())
+    assert test_a == test_b
+
+
+def test_two_workers_train_end_to_end(tmp_path):
+    """``trainer.num_workers=2``: the collector runs a ParallelEnv of two batched envs."""
+    cfg = compose_cfg("+experiment=smoke", "trainer.num_workers=2", *FAST)
+    one = compose_cfg("+experiment=smoke", *FAST)
+    summary = run(cfg, tmp_path / "two")
+    single = run(one, tmp_path / "one")
+    two_state, one_state = _last_state(tmp_path / "two"), _last_state(tmp_path / "one")
+    # Same schedule: each finished episode buys the same number of updates, and both pass the target.
+    for state in (two_state, one_state):
+        c = state["counters"]
+        assert c["episodes"] >= 12 and c["updates"] == 4 * c["episodes"]
+    # Two workers play twice the envs, so they finish at least as many episodes per batch.
+    assert two_state["counters"]["env_steps"] > 0
+    assert summary["episodes"] == single["episodes"] == 4
+    rows = (tmp_path / "two" / "metrics" / "train.csv").read_text().splitlines()
+    assert len(rows) >= 2 and rows[0].startswith("episode,")
+
+
+def test_wandb_offline_run_holds_val_and_test_history(tmp_path):
+    """``logger=wandb`` (offline): the run's files hold ``val/WS`` and ``test/SR``; no network."""
+    out = finish(
+        cli("+experiment=smoke", "logger=wandb", "logger.mode=offline", *FAST, f"hydra.run.dir={tmp_path}"),
+        timeout=300,
+    )
+    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1, out[-2000:]
+    keys: set[str] = set()
+    for record in read_wandb_records(next(runs[0].glob("*.wandb"))):
+        if record.WhichOneof("record_type") == "history":
+            keys.update(item.key or "/".join(item.nested_key) for item in record.history.item)
+    assert "val/WS" in keys and "test/SR" in keys, sorted(keys)[:40]
+
+
+def read_wandb_records(path: Path):
+    """The protobuf records of an offline ``.wandb`` file (W&B's LevelDB-style log: a 7-byte file
+    header, 32 KiB blocks of chunks each with a 7-byte header crc32/length/type; FULL = 1,
+    FIRST = 2, MIDDLE = 3, LAST = 4)."""
+    from wandb.proto import wandb_internal_pb2
+
+    data = path.read_bytes()
+    assert data[:4] == b":W&B"
+    block, pos, pending = 32768, 7, b""
+    while pos + 7 <= len(data):
+        if block - pos % block < 7:  # too little room left in this block for a chunk header
+            pos += block - pos % block
+            continue
+        length, kind = struct.unpack("<HB", data[pos + 4 : pos + 7])
+        if length == 0 and kind == 0:
+            break
+        pending += data[pos + 7 : pos + 7 + length]
+        pos += 7 + length
+        if kind in (1, 4):
+            record = wandb_internal_pb2.Record()
+            record.ParseFromString(pending)
+            pending = b""
+            yield record
