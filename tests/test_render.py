@@ -1,0 +1,122 @@
+"""``python -m ebcadrl.render``: episode recording, frames, snapshot PNG, GIF and MP4, W&B video logging."""
+
+from __future__ import annotations
+
+import imageio.v2 as iio
+import numpy as np
+import pytest
+from PIL import Image
+
+from ebcadrl.evaluate import resolve_source
+from ebcadrl.render import (
+    FRAME_DPI,
+    FRAME_SIZE_IN,
+    SNAPSHOT_DPI,
+    episode_from_steps,
+    log_episode_video,
+    main,
+    record_episode,
+    render_frames,
+)
+from ebcadrl.training.builders import make_env
+from ebcadrl.training.episodes import run_episodes
+from test_evaluate import TINY_OVERRIDES, make_tiny_run
+
+SHORT = ["env.time_limit=4.0", "reward.t_pref=2.0"]  # at most 16 steps: 17 frames
+FRAME_W, FRAME_H = (round(x * FRAME_DPI) for x in FRAME_SIZE_IN)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    return make_tiny_run(tmp_path_factory.mktemp("render") / "run")
+
+
+@pytest.fixture(scope="module")
+def orca_episode():
+    source = resolve_source({"policy": "orca"}, [*TINY_OVERRIDES, *SHORT])
+    env = make_env(source.cfg, split="test", num_envs=1, action_mode="velocity")
+    return record_episode(env, source.make_policy(env), 2)
+
+
+def test_record_episode(orca_episode):
+    ep = orca_episode
+    n_entities = ep.entity_radius.shape[0]
+    assert ep.scene_id == 2 and ep.outcome in ("success", "collision", "timeout")
+    assert 2 <= ep.num_frames <= 17 and ep.time[0] == 0.0
+    assert np.allclose(np.diff(ep.time), 0.25)
+    assert ep.robot_position.shape == (ep.num_frames, 2)
+    assert ep.entity_position.shape == (ep.num_frames, n_entities, 2)
+    assert ep.entity_goal is not None and ep.entity_goal.shape == (n_entities, 2)
+    assert ep.present.sum() == 4  # one entity of each type
+    assert (ep.collided_type is not None) == (ep.outcome == "collision")
+    assert ep.frame_at(0.5) == 2 and ep.frame_at(1e9) == ep.num_frames - 1
+
+
+def test_render_frames_are_rgb_images(orca_episode):
+    frames = render_frames(orca_episode)
+    assert len(frames) == orca_episode.num_frames
+    assert all(f.shape == (FRAME_H, FRAME_W, 3) and f.dtype == np.uint8 for f in frames)
+    assert not np.array_equal(frames[0], frames[-1])  # things move
+
+
+def test_episode_from_any_row_of_a_batched_rollout():
+    source = resolve_source({"policy": "orca"}, [*TINY_OVERRIDES, *SHORT])
+    env = make_env(source.cfg, split="test", num_envs=2, action_mode="velocity")
+    steps = []
+    run_episodes(env, source.make_policy(env), 2, lambda td, active: steps.append(td.clone()), progress=False)
+    ep = episode_from_steps(steps, row=1)
+    assert ep.scene_id == 1 and ep.entity_goal is None
+    assert ep.num_frames <= 17 and ep.outcome != "running"
+
+
+def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path):
+    out = tmp_path / "render"
+    written = main([f"run={tiny_run}", "seed=3", "t=1.0", f"out={out}", *SHORT])
+    png, gif, mp4 = sorted(written, key=lambda p: ("png", "gif", "mp4").index(p.suffix[1:]))
+    source = resolve_source({"run": str(tiny_run)}, SHORT)
+    env = make_env(source.cfg, split="test", num_envs=1)
+    expected = record_episode(env, source.make_policy(env), 3).num_frames  # the same deterministic episode
+
+    assert png.name == "test_scene3_t1.00.png"
+    with Image.open(png) as img:
+        assert img.size == (round(FRAME_SIZE_IN[0] * SNAPSHOT_DPI), round(FRAME_SIZE_IN[1] * SNAPSHOT_DPI))
+    with Image.open(gif) as img:
+        assert img.n_frames == expected and img.size == (FRAME_W, FRAME_H)
+        assert img.info["duration"] == 250  # real time: one frame per 0.25 s step
+    reader = iio.get_reader(mp4)
+    try:
+        frames = [frame for frame in reader]  # not list(reader): its length hint is inf
+        assert reader.get_meta_data()["fps"] == 4.0
+    finally:
+        reader.close()
+    assert len(frames) == expected and frames[0].shape == (FRAME_H, FRAME_W, 3)
+
+
+def test_cli_single_format_and_bad_arguments(tmp_path):
+    written = main(["policy=orca", "format=gif", "seed=0", f"out={tmp_path}", *TINY_OVERRIDES, *SHORT])
+    assert [p.suffix for p in written] == [".gif"]
+    with pytest.raises(ValueError, match="format=webm"):
+        main(["policy=orca", "format=webm"])
+    with pytest.raises(ValueError, match="seed=-1"):
+        main(["policy=orca", "seed=-1"])
+
+
+class WandbLogger:
+    """Stands in for TorchRL's ``WandbLogger`` (matched by class name): records ``experiment.log``."""
+
+    def __init__(self):
+        self.logged = []
+        self.experiment = self
+
+    def log(self, data, step):
+        self.logged.append((data, step))
+
+
+def test_log_episode_video(orca_episode):
+    frames = render_frames(orca_episode)[:3]
+    log_episode_video(None, frames, step=5)  # no logger, no-op
+    log_episode_video(object(), frames, step=5)  # not W&B, no-op
+    logger = WandbLogger()
+    log_episode_video(logger, frames, step=7, key="val/video")
+    (data, step), = logger.logged
+    assert step == 7 and type(data["val/video"]).__name__ == "Video"
