@@ -13,7 +13,7 @@ from ebcadrl.policy.actions import holonomic_actions
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
 from ebcadrl.sim.env import CrowdNavEnv, EnvConfig, OrcaConfig
 from ebcadrl.sim.reward import Outcome, RewardConfig
-from ebcadrl.sim.transition import score_robot_moves
+from ebcadrl.sim.transition import score_observation_moves
 
 
 def make_env(
@@ -42,21 +42,8 @@ def mixed_random_policy(env: CrowdNavEnv, generator: torch.Generator):
     seeker = torch.arange(env.batch_size[0]) % 2 == 1
 
     def policy(td):
-        move = score_robot_moves(
-            env.reward_fn,
-            robot_position=td["robot", "position"],
-            robot_velocity=env.actions.expand(td.batch_size[0], -1, -1),
-            robot_goal=td["robot", "goal"],
-            robot_radius=td["robot", "radius"],
-            entity_position=td["entities", "position"],
-            entity_next_position=td["entities", "next_position"],
-            entity_radius=td["entities", "radius"],
-            entity_type=td["entities", "type"],
-            present=td["entities", "present"],
-            time=td["time"],
-            d_max=td["d_max"],
-            time_step=env.time_step,
-        )
+        velocity = env.actions.expand(td.batch_size[0], -1, -1)
+        move = score_observation_moves(env.reward_fn, td, velocity, time_step=env.time_step)
         safe = move.outcome.outcome != Outcome.COLLISION  # [B, 81]
         progress = move.goal_distance < td["info", "goal_distance"].unsqueeze(-1) - 0.1
         wanted = torch.where((safe & progress).any(-1, keepdim=True), safe & progress, safe)

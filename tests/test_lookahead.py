@@ -18,7 +18,7 @@ from ebcadrl.policy.actions import holonomic_actions
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
 from ebcadrl.sim.reward import Outcome, RewardFunction, eb_cadrl_reward
-from ebcadrl.sim.transition import score_robot_moves
+from ebcadrl.sim.transition import score_observation_moves
 
 DT = 0.25
 T_MAX = 35.0
@@ -182,20 +182,12 @@ def test_lookahead_rewards_differ_from_the_release_only_by_its_sweep(recorded, r
     S = obs.shape[0]
 
     def score(entity_end):
-        return score_robot_moves(
+        return score_observation_moves(
             policy.reward_fn,
-            robot_position=obs["robot", "position"],
-            robot_velocity=policy.actions.expand(S, -1, -1),
-            robot_goal=obs["robot", "goal"],
-            robot_radius=obs["robot", "radius"],
-            entity_position=obs["entities", "position"],
-            entity_next_position=entity_end,
-            entity_radius=obs["entities", "radius"],
-            entity_type=obs["entities", "type"],
-            present=obs["entities", "present"],
-            time=obs["time"],
-            d_max=obs["d_max"],
+            obs,
+            policy.actions.expand(S, -1, -1),
             time_step=DT,
+            entity_next_position=entity_end,
         )
 
     theirs = score(obs["entities", "release_end"])
@@ -311,21 +303,7 @@ def per_action_loop(policy: OneStepLookahead, td: TensorDict):
     rewards, values, outcomes = [], [], []
     for velocity in policy.actions:
         velocity = velocity.expand(B, 1, 2)
-        move = score_robot_moves(
-            policy.reward_fn,
-            robot_position=td["robot", "position"],
-            robot_velocity=velocity,
-            robot_goal=td["robot", "goal"],
-            robot_radius=td["robot", "radius"],
-            entity_position=td["entities", "position"],
-            entity_next_position=td["entities", "next_position"],
-            entity_radius=td["entities", "radius"],
-            entity_type=td["entities", "type"],
-            present=td["entities", "present"],
-            time=td["time"],
-            d_max=td["d_max"],
-            time_step=DT,
-        )
+        move = score_observation_moves(policy.reward_fn, td, velocity, time_step=DT)
         features = robot_centric_features(
             move.robot_position[:, 0],
             velocity[:, 0],

@@ -17,11 +17,11 @@ from ebcadrl.metrics import (
     bootstrap_ratio_intervals,
     danger_distance_values,
     read_episodes_csv,
-    step_discount,
     summarize,
     wilson_interval,
     write_episodes_csv,
 )
+from ebcadrl.objectives.v_learning import step_discount
 from ebcadrl.sim.entities import TYPE_NAMES
 from ebcadrl.sim.reward import Outcome
 
@@ -67,17 +67,28 @@ def _sequence() -> list[dict[str, torch.Tensor]]:
             pos = np.array(ep["start"]) + np.cumsum(v, axis=0) * DT
             prev = pos[k - 1] if k else np.array(ep["start"])
             collided = 2 if done and outcome == Outcome.COLLISION else -1
-            cols.append(dict(
-                reward=ep["reward"][k], done=done, outcome=int(outcome) if done else 0,
-                collided_type=collided,
-                d_by_type=ep["d"][k], scene_id=scene, position=pos[k], velocity=v[k], prev_position=prev,
-                time=(k + 1) * DT,
-            ))
-        steps.append({
-            key: torch.tensor(np.array([cols[0][key], cols[1][key]]),
-                              dtype=torch.bool if key == "done" else None)
-            for key in cols[0]
-        })
+            cols.append(
+                dict(
+                    reward=ep["reward"][k],
+                    done=done,
+                    outcome=int(outcome) if done else 0,
+                    collided_type=collided,
+                    d_by_type=ep["d"][k],
+                    scene_id=scene,
+                    position=pos[k],
+                    velocity=v[k],
+                    prev_position=prev,
+                    time=(k + 1) * DT,
+                )
+            )
+        steps.append(
+            {
+                key: torch.tensor(
+                    np.array([cols[0][key], cols[1][key]]), dtype=torch.bool if key == "done" else None
+                )
+                for key in cols[0]
+            }
+        )
     return steps
 
 
@@ -90,7 +101,7 @@ def _run_sequence(tracker: EpisodeTracker) -> list[list[EpisodeRecord]]:
 
 
 def test_step_discount_is_gamma_to_the_dt_vpref():
-    assert step_discount(0.9, 0.25, 1.0) == pytest.approx(0.9 ** 0.25, rel=1e-15)
+    assert step_discount(0.9, 0.25, 1.0) == pytest.approx(0.9**0.25, rel=1e-15)
     assert step_discount(0.9, 0.25, 0.6) == pytest.approx(math.exp(0.15 * math.log(0.9)), rel=1e-15)
 
 
@@ -140,7 +151,7 @@ def test_tracker_collision_episode_hand_computed():
     c = _run_sequence(_tracker())[5][1]
     assert (c.scene_id, c.outcome, c.collided_type, c.steps) == (1, "collision", "child", 6)
     assert c.time == pytest.approx(1.5, abs=1e-12)
-    assert c.discounted_return == pytest.approx(0.9 ** 5 * -2.0, abs=1e-12)
+    assert c.discounted_return == pytest.approx(0.9**5 * -2.0, abs=1e-12)
     assert c.path_length == pytest.approx(6 * 0.125, abs=1e-12)
     assert c.min_distance["child"] == pytest.approx(-0.05, abs=1e-12)  # collisions leave d ≤ 0
     # child d = 0.5 0.4 0.3 0.2 0.1 −0.05: the collision step counts as danger and intrusion, not in DD.
@@ -168,27 +179,43 @@ def test_tracker_from_tensordicts_matches_tensors():
     seq = _sequence()
 
     def next_td(s: dict[str, torch.Tensor]) -> TensorDict:
-        return TensorDict({
-            "reward": s["reward"].float().unsqueeze(-1),
-            "done": s["done"].unsqueeze(-1),
-            "time": s["time"].float(),
-            "robot": {"position": s["position"].float(), "velocity": s["velocity"].float()},
-            "info": {"outcome": s["outcome"], "collided_type": s["collided_type"],
-                     "d_by_type": s["d_by_type"].float(), "scene_id": s["scene_id"]},
-        }, batch_size=[2])
+        return TensorDict(
+            {
+                "reward": s["reward"].float().unsqueeze(-1),
+                "done": s["done"].unsqueeze(-1),
+                "time": s["time"].float(),
+                "robot": {"position": s["position"].float(), "velocity": s["velocity"].float()},
+                "info": {
+                    "outcome": s["outcome"],
+                    "collided_type": s["collided_type"],
+                    "d_by_type": s["d_by_type"].float(),
+                    "scene_id": s["scene_id"],
+                },
+            },
+            batch_size=[2],
+        )
 
     by_td = []
     tracker = _tracker()
     for s in seq:
         by_td += tracker.update(next_td(s), s["prev_position"].float())
     rollout = torch.stack(
-        [TensorDict({"robot": {"position": s["prev_position"].float()}, "next": next_td(s)}, batch_size=[2])
-         for s in seq], dim=1)
+        [
+            TensorDict(
+                {"robot": {"position": s["prev_position"].float()}, "next": next_td(s)}, batch_size=[2]
+            )
+            for s in seq
+        ],
+        dim=1,
+    )
     by_rollout = _tracker().update_rollout(rollout)
     reference = [r for e in _run_sequence(_tracker()) for r in e]
     for got in (by_td, by_rollout):
-        assert [(r.scene_id, r.outcome, r.steps) for r in got] == [(0, "success", 4), (2, "timeout", 2),
-                                                                    (1, "collision", 6)]
+        assert [(r.scene_id, r.outcome, r.steps) for r in got] == [
+            (0, "success", 4),
+            (2, "timeout", 2),
+            (1, "collision", 6),
+        ]
         for r, ref in zip(got, reference, strict=True):
             # float32 inputs: agreement to float32 resolution
             assert r.discounted_return == pytest.approx(ref.discounted_return, abs=1e-6)
@@ -225,12 +252,18 @@ def test_discounted_return_per_env_discount():
     out = []
     for k in range(5):
         out += tracker.update_tensors(
-            reward=torch.ones(2, 1), done=torch.full((2, 1), k == 4), outcome=torch.full((2,), 3),
-            collided_type=torch.full((2,), -1), d_by_type=torch.full((2, 4), INF), scene_id=torch.arange(2),
-            position=torch.zeros(2, 2), velocity=torch.zeros(2, 2), prev_position=torch.zeros(2, 2),
+            reward=torch.ones(2, 1),
+            done=torch.full((2, 1), k == 4),
+            outcome=torch.full((2,), 3),
+            collided_type=torch.full((2,), -1),
+            d_by_type=torch.full((2, 4), INF),
+            scene_id=torch.arange(2),
+            position=torch.zeros(2, 2),
+            velocity=torch.zeros(2, 2),
+            prev_position=torch.zeros(2, 2),
         )
     for r, gk in zip(out, g.tolist(), strict=True):
-        assert r.discounted_return == pytest.approx((1 - gk ** 5) / (1 - gk), rel=1e-12)
+        assert r.discounted_return == pytest.approx((1 - gk**5) / (1 - gk), rel=1e-12)
         assert r.time == pytest.approx(5 * DT)  # no clock given: steps·Δt
 
 
@@ -243,9 +276,20 @@ def test_csv_round_trip(tmp_path):
     back = read_episodes_csv(path)
     assert len(back) == len(records)
     for r, b in zip(records, back, strict=True):
-        for name in ("scene_id", "outcome", "collided_type", "time", "steps", "discounted_return",
-                     "path_length", "min_distance", "danger_time", "danger_sum", "danger_count",
-                     "intrusion_time"):
+        for name in (
+            "scene_id",
+            "outcome",
+            "collided_type",
+            "time",
+            "steps",
+            "discounted_return",
+            "path_length",
+            "min_distance",
+            "danger_time",
+            "danger_sum",
+            "danger_count",
+            "intrusion_time",
+        ):
             assert getattr(b, name) == getattr(r, name), name  # exact, inf included
         assert b.jerk == r.jerk or (math.isnan(b.jerk) and math.isnan(r.jerk))
         for t in TYPE_NAMES:
@@ -273,13 +317,20 @@ def test_wilson_closed_form(k, n):
     assert lo == pytest.approx(max(0.0, c - h), abs=1e-12) and hi == pytest.approx(min(1.0, c + h), abs=1e-12)
 
 
-@pytest.mark.parametrize("k,n,ref", [
-    # Newcombe (1998), Stat. Med. 17:857, Table II, method 3 (Wilson score without continuity correction).
-    (81, 263, (0.2553, 0.3662)), (15, 148, (0.0624, 0.1605)),
-    (0, 20, (0.0, 0.1611)), (1, 29, (0.0061, 0.1718)),
-    # Symmetric and boundary cases (closed form rounded to 4 places).
-    (0, 10, (0.0, 0.2775)), (5, 10, (0.2366, 0.7634)), (10, 10, (0.7225, 1.0)),
-])
+@pytest.mark.parametrize(
+    "k,n,ref",
+    [
+        # Newcombe (1998), Stat. Med. 17:857, Table II, method 3 (Wilson score without continuity correction).
+        (81, 263, (0.2553, 0.3662)),
+        (15, 148, (0.0624, 0.1605)),
+        (0, 20, (0.0, 0.1611)),
+        (1, 29, (0.0061, 0.1718)),
+        # Symmetric and boundary cases (closed form rounded to 4 places).
+        (0, 10, (0.0, 0.2775)),
+        (5, 10, (0.2366, 0.7634)),
+        (10, 10, (0.7225, 1.0)),
+    ],
+)
 def test_wilson_published_values(k, n, ref):
     lo, hi = wilson_interval(k, n)
     assert (lo, hi) == pytest.approx(ref, abs=5e-5)  # published to 4 decimals
@@ -320,16 +371,34 @@ def test_bootstrap_degenerate_cases():
 
 
 # -------------------------------------------------------------------------------------- summarize
-def rec(outcome: str, collided: str | None = None, *, time: float = 30.0, danger_time: float = 0.0,
-        dd: dict[str, tuple[float, int]] | None = None, ret: float = 0.0, path: float = 10.0,
-        jerk: float = 1.0, min_d: dict[str, float] | None = None, intrusion: float = 0.0) -> EpisodeRecord:
+def rec(
+    outcome: str,
+    collided: str | None = None,
+    *,
+    time: float = 30.0,
+    danger_time: float = 0.0,
+    dd: dict[str, tuple[float, int]] | None = None,
+    ret: float = 0.0,
+    path: float = 10.0,
+    jerk: float = 1.0,
+    min_d: dict[str, float] | None = None,
+    intrusion: float = 0.0,
+) -> EpisodeRecord:
     dd = dd or {}
     return EpisodeRecord(
-        scene_id=0, outcome=outcome, collided_type=collided, time=time, steps=int(time / DT),
-        discounted_return=ret, path_length=path,
-        min_distance={t: (min_d or {}).get(t, 1.0) for t in TYPE_NAMES}, danger_time=danger_time,
+        scene_id=0,
+        outcome=outcome,
+        collided_type=collided,
+        time=time,
+        steps=int(time / DT),
+        discounted_return=ret,
+        path_length=path,
+        min_distance={t: (min_d or {}).get(t, 1.0) for t in TYPE_NAMES},
+        danger_time=danger_time,
         danger_sum={t: dd.get(t, (0.0, 0))[0] for t in TYPE_NAMES},
-        danger_count={t: dd.get(t, (0.0, 0))[1] for t in TYPE_NAMES}, intrusion_time=intrusion, jerk=jerk,
+        danger_count={t: dd.get(t, (0.0, 0))[1] for t in TYPE_NAMES},
+        intrusion_time=intrusion,
+        jerk=jerk,
     )
 
 
@@ -388,8 +457,9 @@ def test_summarize_means():
 
 
 def test_summarize_is_reproducible_with_seed():
-    assert summarize(_mixed(), n_boot=300, seed=3) == pytest.approx(summarize(_mixed(), n_boot=300, seed=3),
-                                                                     nan_ok=True)
+    assert summarize(_mixed(), n_boot=300, seed=3) == pytest.approx(
+        summarize(_mixed(), n_boot=300, seed=3), nan_ok=True
+    )
     a, b = summarize(_mixed(), n_boot=300, seed=3), summarize(_mixed(), n_boot=300, seed=4)
     assert (a["danger_time_lo"], a["danger_time_hi"]) != (b["danger_time_lo"], b["danger_time_hi"])
 

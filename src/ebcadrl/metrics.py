@@ -59,11 +59,6 @@ DEFAULT_WS_WEIGHTS: dict[str, float] = {"adult": 1.0, "bicycle": 2.0, "child": 4
 Z_95 = NormalDist().inv_cdf(0.975)  # 1.95996…
 
 
-def step_discount(gamma: float, time_step: float, v_pref: float) -> float:
-    """The per-step discount γ̄ = γ^(Δt·v_pref) (``time_step`` s, ``v_pref`` m/s; CrowdNav's convention)."""
-    return float(gamma) ** (float(time_step) * float(v_pref))
-
-
 # --------------------------------------------------------------------------------------------- records
 @dataclass
 class EpisodeRecord:
@@ -187,8 +182,9 @@ class EpisodeTracker:
     ``update_rollout`` takes a ``[B, T]`` rollout. Every env whose ``done`` is set yields an
     ``EpisodeRecord`` and its row starts over, so auto-resetting batches (TorchRL partial resets) work.
 
-    num_envs: B. time_step: Δt (s). discount: γ̄ per step (``step_discount``), a float or a ``[B]``
-    tensor. danger_distance (m): DD and danger-time threshold; personal_space (m): intrusion threshold.
+    num_envs: B. time_step: Δt (s). discount: γ̄ per step (``objectives.v_learning.step_discount``),
+    a float or a ``[B]`` tensor. danger_distance (m): DD and danger-time threshold; personal_space
+    (m): intrusion threshold.
     keep_danger_values: keep each danger distance for ``EpisodeRecord.danger_values``.
 
     Jerk: with v_t the robot velocity after step t (t = 1..T, the holonomic robot's commanded velocity),

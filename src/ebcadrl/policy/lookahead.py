@@ -18,7 +18,7 @@ from torch import Tensor, nn
 
 from ebcadrl.models.features import robot_centric_features
 from ebcadrl.sim.reward import Outcome, RewardFunction
-from ebcadrl.sim.transition import score_robot_moves
+from ebcadrl.sim.transition import score_observation_moves
 
 OBSERVATION_KEYS = [
     ("robot", "position"),
@@ -110,20 +110,8 @@ class OneStepLookahead(TensorDictModuleBase):
         batch = robot_position.shape[:-1]
         A = self.actions.shape[0]
         velocity = self.actions.expand(*batch, A, 2)
-        move = score_robot_moves(
-            self.reward_fn,
-            robot_position=robot_position,
-            robot_velocity=velocity,
-            robot_goal=td["robot", "goal"],
-            robot_radius=td["robot", "radius"],
-            entity_position=entity_position,
-            entity_next_position=next_position,
-            entity_radius=td["entities", "radius"],
-            entity_type=td["entities", "type"],
-            present=td["entities", "present"],
-            time=td["time"],
-            d_max=td["d_max"],
-            time_step=self.time_step,
+        move = score_observation_moves(
+            self.reward_fn, td, velocity, time_step=self.time_step, entity_next_position=next_position
         )
         N = entity_position.shape[-2]
         per_action = (*batch, A, N)
