@@ -22,4 +22,4 @@ hydra:
     dir: outputs/${method}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${method}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}-${hydra.job.override_dirname}

@@ -1,0 +1,703 @@
+"""``python -m ebcadrl.bench [sim|lookahead|train|eval|all]``: throughput of the pipeline (DESIGN §9).
+
+Sections (each prints a table and adds records to ``--json``):
+
+* ``sim``: ORCA agent-steps/s (``orca_bench.benchmark_orca``) beside the RVO2 anchor, and
+  ``CrowdNavEnv`` env-steps/s with random actions (the step includes the oracle preview, i.e. the next
+  ORCA solve), without resets and with the collector's ``step_and_maybe_reset``.
+* ``lookahead``: ``OneStepLookahead`` decisions/s with the paper-size EB-CADRL network in float32 and
+  bfloat16 autocast, the network's achieved GFLOP/s inside it, and a plain ``torch.mm`` roof over the
+  same layer shapes and row counts.
+* ``train``: SGD updates/s on a full replay buffer (``Trainer._update``), and env-steps/s of the real
+  training loop (``Trainer.reinforcement``) over a fixed time budget.
+* ``eval``: env-steps/s of greedy evaluation (``evaluate_policy``) on the test split.
+
+Every record is ``{"name", "batch", "value", "unit", "device", "precision", ...extras}``; ``vs_b1`` is
+the value divided by the B = 1 (serial) value of the same measurement when that was run too. Rates are
+the median of ``repeats`` timed runs, each lasting about ``target_s`` seconds after warm-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import signal
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from ebcadrl.config import Config
+from ebcadrl.models.sarl import SARL
+from ebcadrl.sim.orca_bench import benchmark_orca
+from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
+from ebcadrl.training.evaluation import evaluate_policy
+
+SECTIONS = ("sim", "lookahead", "train", "eval")
+PRECISIONS = ("float32", "bfloat16")
+RVO2_AGENT_STEPS_PER_S = 1.1e5  # Python-RVO2 on one core of the development machine (DESIGN §9)
+ORCA_BENCH_AGENTS = 27  # agents per environment of orca_bench.default_scene (24 moving + 3 static)
+DEFAULT_BATCHES = {"sim": (1, 16, 256, 1024), "lookahead": (1, 16, 256)}
+QUICK_BATCHES = {"sim": (1, 16), "lookahead": (1, 4)}
+
+
+@dataclass
+class BenchOptions:
+    """Run-wide settings (see ``build_parser`` for their meaning and defaults)."""
+
+    device: torch.device
+    threads: int
+    quick: bool
+    batches: tuple[int, ...] | None  # None: each section's default
+    target_s: float  # seconds per timed repeat
+    repeats: int
+    warmup: int  # untimed calls before calibration
+    precision: str  # acting precision of the train and eval sections
+    train_envs: tuple[int, ...]
+    train_seconds: float  # RL budget per entry of train_envs
+    replay_fill: int  # transitions in the replay buffer while timing updates
+    eval_envs: tuple[int, ...]
+    eval_rounds: int  # episodes per env row in eval
+    eval_weights: str | None
+
+    def section_batches(self, section: str) -> tuple[int, ...]:
+        """Batch sizes of ``section``: ``--batches`` or the section's (quick) default."""
+        if self.batches is not None:
+            return self.batches
+        return (QUICK_BATCHES if self.quick else DEFAULT_BATCHES)[section]
+
+
+# ----------------------------------------------------------------------------------------------- timing
+
+
+def sync(device: torch.device) -> None:
+    """Wait for queued kernels on CUDA (no-op on the CPU), so wall-clock timings are complete."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def progress(section: str, text: str) -> None:
+    """One progress line on stderr (the tables go to stdout)."""
+    print(f"[{section}] {text}", file=sys.stderr, flush=True)
+
+
+def time_rate(fn: Callable[[], object], units_per_call: float, opts: BenchOptions,
+              before_repeats: Callable[[], None] | None = None) -> tuple[float, dict]:
+    """Median rate of ``fn`` in units/s (``units_per_call`` units of work per call).
+
+    ``opts.warmup`` untimed calls, one timed calibration call that fixes the number of calls per repeat
+    (enough to last ``opts.target_s`` seconds, at least one), then ``before_repeats()`` (when given:
+    e.g. to zero counters that should cover the timed calls only) and ``opts.repeats`` timed repeats.
+    Returns the median rate and ``{"calls", "repeats", "seconds", "spread"}`` (seconds: all timed
+    repeats together; spread: (max − min) / median of the repeats' rates).
+    """
+    device = opts.device
+    for _ in range(opts.warmup):
+        fn()
+    sync(device)
+    t0 = time.perf_counter()
+    fn()
+    sync(device)
+    once = time.perf_counter() - t0
+    calls = max(1, math.ceil(opts.target_s / max(once, 1e-9)))
+    if before_repeats is not None:
+        before_repeats()
+    rates, total = [], 0.0
+    for _ in range(opts.repeats):
+        sync(device)
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        sync(device)
+        elapsed = time.perf_counter() - t0
+        total += elapsed
+        rates.append(units_per_call * calls / elapsed)
+    median = statistics.median(rates)
+    return median, {"calls": calls, "repeats": opts.repeats, "seconds": total,
+                    "spread": (max(rates) - min(rates)) / median}
+
+
+def record(name: str, batch: int, value: float, unit: str, opts: BenchOptions, precision: str = "float32",
+           **extra: object) -> dict:
+    """One JSON record; ``extra`` holds measurement-specific fields."""
+    return {"name": name, "batch": int(batch), "value": float(value), "unit": unit,
+            "device": opts.device.type, "precision": precision, "threads": opts.threads, **extra}
+
+
+# ------------------------------------------------------------------------------------------------- sim
+
+
+def bench_orca(batch: int, opts: BenchOptions) -> dict:
+    """ORCA agent-steps/s (one agent-step: one of the 27 entities advanced by one 0.25 s step) of
+    ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``."""
+    device = str(opts.device)
+    warm = max(opts.warmup, 1)
+    calib = benchmark_orca((batch,), steps=1, device=device, threads=None, warmup=warm)[0]
+    per_step_s = batch * ORCA_BENCH_AGENTS / calib["value"]
+    steps = max(1, math.ceil(opts.target_s / per_step_s))
+    rates = [benchmark_orca((batch,), steps=steps, device=device, threads=None, warmup=warm)[0]["value"]
+             for _ in range(opts.repeats)]
+    median = statistics.median(rates)
+    return record("orca_agent_steps_per_s", batch, median, "agent-steps/s", opts, calls=steps,
+                  repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
+                  rvo2_anchor=RVO2_AGENT_STEPS_PER_S, vs_rvo2=median / RVO2_AGENT_STEPS_PER_S)
+
+
+def bench_env_step(batch: int, opts: BenchOptions, *, autoreset: bool) -> dict:
+    """Env-steps/s (one env-step: one of ``batch`` scenes advanced by one step) of ``CrowdNavEnv`` on
+    the default 27-entity scene with uniformly random discrete actions.
+
+    ``autoreset=False`` times ``env.step`` alone (finished scenes keep being simulated); ``True`` times
+    ``env.step_and_maybe_reset``, which also samples new scenes for finished rows, as a collector does,
+    and reports ``reset_fraction`` (reset rows per row-step). Both include the oracle preview (the
+    entities' next ORCA step) of every step. ORCA's cost depends on the crowd's state (how many rows
+    need the LP3 fallback), so the two figures also differ by the states they visit.
+    """
+    cfg = Config()
+    env = make_env(cfg, split="train", num_envs=batch, device=opts.device)
+    actions = [env.action_spec.rand() for _ in range(64)]
+    state = {"td": env.reset(), "k": 0, "resets": 0}
+
+    def step() -> None:
+        td = state["td"]
+        td["action"] = actions[state["k"] % len(actions)]
+        state["k"] += 1
+        if autoreset:
+            td, state["td"] = env.step_and_maybe_reset(td)
+            state["resets"] += td["next", "done"]  # a tensor: no host sync inside the timed loop
+        else:
+            state["td"] = env.step(td)["next"]
+
+    rate, info = time_rate(step, batch, opts)
+    if not autoreset:
+        return record("env_steps_per_s", batch, rate, "env-steps/s", opts, entities=env.num_entities, **info)
+    resets = float(torch.as_tensor(state["resets"]).sum())
+    return record("env_steps_autoreset_per_s", batch, rate, "env-steps/s", opts, entities=env.num_entities,
+                  **info, reset_fraction=resets / (state["k"] * batch))
+
+
+def run_sim(opts: BenchOptions) -> list[dict]:
+    """The ``sim`` section: ORCA and env throughput for each batch size."""
+    records = []
+    for batch in opts.section_batches("sim"):
+        records.append(bench_orca(batch, opts))
+        progress("sim", f"orca B={batch}: {records[-1]['value']:.3g} agent-steps/s")
+        for autoreset, label in ((False, "env.step"), (True, "env.step_and_maybe_reset")):
+            records.append(bench_env_step(batch, opts, autoreset=autoreset))
+            progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} env-steps/s")
+    return records
+
+
+# ------------------------------------------------------------------------------------------- lookahead
+
+
+def sarl_layer_shapes(net: SARL, states: int, entities: int) -> list[tuple[int, int, int]]:
+    """The matrix products of ``net`` on ``states`` joint states of ``entities`` slots, as
+    ``(rows, in, out)`` triples in the order the forward pass runs them, chunked as ``SARL.forward``
+    chunks its input (``chunk_rows`` entity rows per chunk, whole joint states).
+
+    Per chunk of ``e`` states (``e·N`` entity rows): φ_g (mlp1), ψ_α's first layer on g_i and (with the
+    global state) once per state on g_m, ψ_α's other layers, ψ_h (mlp2); then f_v (mlp3) once on all
+    states. Absent entity slots are computed like present ones, so they count.
+    """
+    step = max(1, net.chunk_rows // max(entities, 1))
+    chunks = [step] * (states // step) + ([states % step] if states % step else [])
+    g_dim = net.mlp1[-1].out_features
+    a0 = net.attention[0]
+    shapes: list[tuple[int, int, int]] = []
+    for e in chunks:
+        rows = e * entities
+        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp1]
+        shapes.append((rows, g_dim, a0.out_features))
+        if net.with_global_state:
+            shapes.append((e, g_dim, a0.out_features))
+        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.attention[1:]]
+        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp2]
+    shapes += [(states, layer.in_features, layer.out_features) for layer in net.mlp3]
+    return shapes
+
+
+def sarl_flops(net: SARL, states: int, entities: int) -> tuple[int, int]:
+    """FLOPs of ``net`` on ``states`` joint states of ``entities`` slots: ``(matmul, total)``.
+
+    matmul: 2·in·out per row of every Linear (``sarl_layer_shapes``). total adds the pooling products:
+    the masked mean of g_i (2·N·G per state, with the global state) and the attention-weighted sum of
+    h_i (2·N·C per state). Biases, ReLUs, the softmax and the feature construction are not counted.
+    For EB-CADRL (17 → …, paper widths) and N = 27 that is 11.43 + 0.016 MFLOP per joint state.
+    """
+    matmul = sum(2 * r * i * o for r, i, o in sarl_layer_shapes(net, states, entities))
+    g_dim, c_dim = net.mlp1[-1].out_features, net.mlp2[-1].out_features
+    pooling = 2 * entities * c_dim + (2 * entities * g_dim if net.with_global_state else 0)
+    return matmul, matmul + states * pooling
+
+
+def matmul_roof(shapes: Sequence[tuple[int, int, int]], dtype: torch.dtype, opts: BenchOptions) -> float:
+    """GFLOP/s of plain ``torch.mm`` over ``shapes`` (``(rows, in, out)``, run in order) in ``dtype``:
+    what the same matrix products achieve without the network around them."""
+    gen = torch.Generator().manual_seed(0)
+    xs = {(r, i): torch.randn(r, i, generator=gen).to(opts.device, dtype) for r, i, _ in shapes}
+    ws = {(i, o): (torch.randn(i, o, generator=gen) / math.sqrt(i)).to(opts.device, dtype)
+          for _, i, o in shapes}
+
+    def run() -> None:
+        for r, i, o in shapes:
+            torch.mm(xs[(r, i)], ws[(i, o)])
+
+    flops = sum(2 * r * i * o for r, i, o in shapes)
+    with torch.inference_mode():
+        calls_per_s, _ = time_rate(run, 1, opts)
+    return flops * calls_per_s / 1e9
+
+
+class ForwardTimer:
+    """Wall time spent inside ``module.forward`` (forward pre-/post-hooks; synchronised on CUDA), to
+    split a measurement into the module's share and the rest. ``remove()`` detaches the hooks."""
+
+    def __init__(self, module: torch.nn.Module, device: torch.device) -> None:
+        self.device, self.seconds, self.calls, self._t0 = device, 0.0, 0, 0.0
+        self._handles = [module.register_forward_pre_hook(self._start),
+                         module.register_forward_hook(self._stop)]
+
+    def zero(self) -> None:
+        """Forget what was timed so far."""
+        self.seconds, self.calls = 0.0, 0
+
+    def _start(self, module, args) -> None:
+        sync(self.device)
+        self._t0 = time.perf_counter()
+
+    def _stop(self, module, args, output) -> None:
+        sync(self.device)
+        self.seconds += time.perf_counter() - self._t0
+        self.calls += 1
+
+    def remove(self) -> None:
+        for handle in self._handles:
+            handle.remove()
+
+
+def bench_lookahead(batch: int, precision: str, opts: BenchOptions) -> list[dict]:
+    """Decisions/s of ``OneStepLookahead`` (one decision: one env's action chosen among the 81) with
+    the paper-size EB-CADRL network on ``batch`` default scenes; the network's FLOP rate over the whole
+    decision (network FLOPs per decision × decisions/s) and inside its own forward calls; the share of
+    the decision time spent in the network (the rest: candidate moves, reward scoring, features); and
+    the ``torch.mm`` roof of the network's layer shapes in ``precision``."""
+    cfg = Config()
+    cfg.policy.precision = precision
+    env = make_env(cfg, split="train", num_envs=batch, device=opts.device)
+    net = make_value_network(cfg, opts.device).eval()
+    if not isinstance(net, SARL):
+        raise TypeError(f"the lookahead bench expects the SARL/EB-CADRL network, got {type(net).__name__}")
+    lookahead = make_lookahead(cfg, net, env)
+    td = env.reset()
+    actions, entities = env.actions.shape[0], env.num_entities
+
+    timer, wall = ForwardTimer(net, opts.device), [0.0]
+
+    def decide() -> None:
+        t0 = time.perf_counter()
+        lookahead(td)
+        sync(opts.device)
+        wall[0] += time.perf_counter() - t0
+
+    def zero() -> None:  # the network's share and FLOP rate cover the timed repeats only
+        timer.zero()
+        wall[0] = 0.0
+
+    try:
+        decisions_per_s, info = time_rate(decide, batch, opts, before_repeats=zero)
+    finally:
+        timer.remove()
+
+    states = batch * actions
+    matmul_flops, total_flops = sarl_flops(net, states, entities)
+    per_decision = total_flops / batch
+    achieved = per_decision * decisions_per_s / 1e9
+    roof = matmul_roof(sarl_layer_shapes(net, states, entities), getattr(torch, precision), opts)
+    shape = {"actions": actions, "entities": entities}
+    return [
+        record("lookahead_decisions_per_s", batch, decisions_per_s, "decisions/s", opts, precision,
+               **shape, **info, network_share=timer.seconds / wall[0]),
+        record("lookahead_gflops", batch, achieved, "GFLOP/s", opts, precision, **shape,
+               flops_per_decision=per_decision, matmul_flops_per_decision=matmul_flops / batch,
+               network_gflops=total_flops * timer.calls / timer.seconds / 1e9, roof_gflops=roof,
+               roof_fraction=achieved / roof),
+        record("matmul_roof_gflops", batch, roof, "GFLOP/s", opts, precision, **shape),
+    ]
+
+
+def run_lookahead(opts: BenchOptions) -> list[dict]:
+    """The ``lookahead`` section: each batch size in float32 and bfloat16 autocast."""
+    records = []
+    for precision in PRECISIONS:
+        for batch in opts.section_batches("lookahead"):
+            recs = bench_lookahead(batch, precision, opts)
+            progress("lookahead", f"{precision} B={batch}: {recs[0]['value']:.3g} decisions/s, "
+                     f"{recs[1]['value']:.3g} GFLOP/s (mm roof {recs[2]['value']:.3g})")
+            records += recs
+    return records
+
+
+# ----------------------------------------------------------------------------------------------- train
+
+
+class _BudgetReached(Exception):
+    """Raised by ``_BudgetProbe`` to end ``Trainer.reinforcement`` once its time budget is spent."""
+
+
+class _DeadlinePassed(Exception):
+    """Raised by ``_deadline`` when the training loop overran its budget by far."""
+
+
+class _BudgetProbe:
+    """Stands in for the trainer's logger (it only needs ``log_metrics``): keeps the last ``perf/*``
+    scalars the training loop reports and stops the loop once acting + updating exceed
+    ``budget_s`` seconds. With ``trainer.log_every_episodes = 1`` the loop logs after every collector
+    batch in which an episode finished."""
+
+    def __init__(self, budget_s: float) -> None:
+        self.budget_s = float(budget_s)
+        self.last: dict[str, float] = {}
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+        self.last.update({k: v for k, v in metrics.items() if k.startswith("perf/")})
+        if self.last.get("perf/acting_s", 0.0) + self.last.get("perf/updating_s", 0.0) >= self.budget_s:
+            raise _BudgetReached
+
+
+@contextlib.contextmanager
+def _deadline(seconds: float) -> Iterator[None]:
+    """Raise ``_DeadlinePassed`` in the main thread after ``seconds`` of wall time (SIGALRM): a guard
+    so that a training loop that stops reporting cannot run forever. A no-op off the main thread or
+    where SIGALRM does not exist."""
+    if not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_alarm(signum, frame):
+        raise _DeadlinePassed
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def train_config(opts: BenchOptions, num_envs: int) -> Config:
+    """The EB-CADRL training config (the paper's network, reward, batch 100, 100 updates per finished
+    episode, store-time labels) with ``num_envs`` training envs, a tiny imitation phase (one episode
+    per env, one epoch), no logger, logging after every finished episode, and validation/checkpoints
+    pushed out of reach."""
+    cfg = Config()
+    cfg.env.num_envs = num_envs
+    cfg.policy.precision = opts.precision
+    cfg.algo.labels = "store"
+    cfg.algo.il_episodes = num_envs
+    cfg.algo.il_epochs = 1
+    cfg.algo.episodes = 10**9
+    cfg.trainer.device = str(opts.device)
+    cfg.trainer.threads = opts.threads
+    cfg.trainer.progress = False
+    cfg.trainer.val_every_episodes = cfg.trainer.checkpoint_every_episodes = 10**9
+    cfg.trainer.val_episodes = cfg.trainer.test_episodes = cfg.trainer.eval_num_envs = 1
+    cfg.trainer.log_every_episodes = 1  # perf/* after every batch with a finished episode
+    cfg.logger.backend = "none"
+    return cfg
+
+
+def fill_replay(trainer, size: int) -> int:
+    """Repeat the replay buffer's contents (the imitation transitions) until it holds ``size``
+    transitions, or its capacity; returns the number held."""
+    replay = trainer.replay
+    size = min(size, trainer.cfg.algo.replay_capacity)
+    data = replay.storage[: len(replay)].clone()
+    while len(replay) < size:
+        replay.extend(data[: size - len(replay)])
+    return len(replay)
+
+
+def bench_updates(trainer, opts: BenchOptions) -> dict:
+    """SGD updates/s of ``Trainer._update`` (sample a batch, V-learning loss, backward, SGD step,
+    target-updater step) at the configured batch size on a filled replay buffer."""
+    held = fill_replay(trainer, opts.replay_fill)
+    rate, info = time_rate(trainer._update, 1, opts)
+    a = trainer.cfg.algo
+    return record("updates_per_s", a.batch_size, rate, "updates/s", opts, replay_size=held, labels=a.labels,
+                  **info)
+
+
+def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict:
+    """Env-steps/s of ``Trainer.reinforcement`` (ε-greedy lookahead acting, storing TD-labelled
+    transitions, ``updates_per_episode`` updates per finished episode) for about ``train_seconds`` of
+    acting + updating. Value, acting and updating seconds are the loop's own ``perf/*`` figures at its
+    last report; the loop stops at the first report past the budget, so it may run one collector
+    batch (and that batch's updates) longer."""
+    probe = _BudgetProbe(opts.train_seconds)
+    trainer.logger = probe
+    c = trainer.counters
+    updates0, t0 = c.updates, time.perf_counter()
+    limit = 3 * opts.train_seconds + 120
+    try:
+        with _deadline(limit):
+            trainer.reinforcement()
+    except (_BudgetReached, _DeadlinePassed):
+        pass
+    wall = time.perf_counter() - t0
+    last = probe.last
+    if "perf/env_steps_per_s" not in last:
+        raise RuntimeError(
+            f"the training loop reported no perf/env_steps_per_s in {wall:.0f} s (Trainer.reinforcement "
+            "logs perf/acting_s, perf/updating_s, perf/env_steps_per_s: has its logging changed?)"
+        )
+    acting, updating = last["perf/acting_s"], last["perf/updating_s"]
+    return record("train_env_steps_per_s", trainer.cfg.env.num_envs, last["perf/env_steps_per_s"],
+                  "env-steps/s", opts, trainer.cfg.policy.precision, acting_s=acting, updating_s=updating,
+                  env_steps=c.env_steps, episodes=c.episodes, updates=c.updates - updates0, wall_s=wall,
+                  imitation_s=imitation_s, updates_per_episode=trainer.cfg.algo.updates_per_episode,
+                  deadline_hit=wall >= limit)
+
+
+def run_train(opts: BenchOptions) -> list[dict]:
+    """The ``train`` section: one trainer per entry of ``train_envs`` (largest first); updates/s are
+    measured on the first one."""
+    records = []
+    for k, num_envs in enumerate(sorted(opts.train_envs, reverse=True)):
+        with tempfile.TemporaryDirectory(prefix="ebcadrl-bench-") as run_dir:
+            trainer = build_trainer(train_config(opts, num_envs), Path(run_dir))
+            t0 = time.perf_counter()
+            trainer.imitation()
+            imitation_s = time.perf_counter() - t0
+            progress("train", f"B={num_envs}: imitation ({num_envs} episodes, 1 epoch): {imitation_s:.1f} s")
+            if k == 0:
+                rec = bench_updates(trainer, opts)
+                progress("train", f"updates (batch {rec['batch']}): {rec['value']:.3g} updates/s "
+                         f"(replay {rec['replay_size']})")
+                records.append(rec)
+            else:
+                fill_replay(trainer, opts.replay_fill)
+            progress("train", f"B={num_envs}: training loop, ~{opts.train_seconds:g} s of acting + updating")
+            rec = bench_training_loop(trainer, opts, imitation_s)
+            progress("train", f"B={num_envs}: {rec['value']:.3g} env-steps/s (acting {rec['acting_s']:.1f} "
+                              f"s, updating {rec['updating_s']:.1f} s, {rec['episodes']} episodes)")
+            records.append(rec)
+            del trainer
+    return records
+
+
+# ------------------------------------------------------------------------------------------------ eval
+
+
+def bench_eval(num_envs: int, opts: BenchOptions) -> dict:
+    """Env-steps/s of greedy evaluation (``evaluate_policy``: lookahead + env step + episode metrics)
+    of the paper-size EB-CADRL network on the test split, ``num_envs × eval_rounds`` episodes on
+    ``num_envs`` envs. Env-steps count every simulated row step, as ``evaluate_policy`` does."""
+    cfg = Config()
+    cfg.policy.precision = opts.precision
+    cfg.model.init_from = opts.eval_weights
+    env = make_env(cfg, split="test", num_envs=num_envs, device=opts.device)
+    net = make_value_network(cfg, opts.device).eval()
+    lookahead = make_lookahead(cfg, net, env)
+    lookahead(env.reset())  # warm-up
+    episodes = num_envs * opts.eval_rounds
+    sync(opts.device)
+    t0 = time.perf_counter()
+    _, summary = evaluate_policy(env, lookahead, episodes, discount=discount_of(cfg), progress=False)
+    sync(opts.device)
+    elapsed = time.perf_counter() - t0
+    return record("eval_env_steps_per_s", num_envs, summary["env_steps"] / elapsed, "env-steps/s", opts,
+                  opts.precision, episodes=episodes, env_steps=summary["env_steps"], seconds=elapsed,
+                  weights=opts.eval_weights or "random", SR=summary["SR"])
+
+
+def run_eval(opts: BenchOptions) -> list[dict]:
+    """The ``eval`` section: one evaluation per entry of ``eval_envs``."""
+    records = []
+    for num_envs in opts.eval_envs:
+        episodes = num_envs * opts.eval_rounds
+        progress("eval", f"B={num_envs}: {episodes} test episodes ({opts.precision}) ...")
+        rec = bench_eval(num_envs, opts)
+        progress("eval", f"B={num_envs}: {rec['value']:.3g} env-steps/s ({rec['seconds']:.1f} s)")
+        records.append(rec)
+    return records
+
+
+RUNNERS = {"sim": run_sim, "lookahead": run_lookahead, "train": run_train, "eval": run_eval}
+
+
+# ---------------------------------------------------------------------------------------------- output
+
+
+def add_serial_ratios(records: list[dict]) -> None:
+    """Set ``vs_b1`` = value / (value of the B = 1 record with the same name, precision and device)."""
+    serial = {(r["name"], r["precision"], r["device"]): r["value"] for r in records if r["batch"] == 1}
+    for r in records:
+        base = serial.get((r["name"], r["precision"], r["device"]))
+        if base:
+            r["vs_b1"] = r["value"] / base
+
+
+def _note(rec: dict) -> str:
+    """The table's free-text column for the extras worth reading at a glance."""
+    if "vs_rvo2" in rec:
+        return f"RVO2 {rec['rvo2_anchor']:.1e}/s: ×{rec['vs_rvo2']:.2f}"
+    if "roof_fraction" in rec:
+        return f"{rec['roof_fraction']:.0%} of mm roof; {rec['network_gflops']:.3g} inside the network"
+    if "network_share" in rec:
+        return f"{rec['network_share']:.0%} of the time in the network"
+    if "reset_fraction" in rec:
+        return f"{rec['reset_fraction']:.1%} of rows reset per step"
+    if "acting_s" in rec:
+        return (f"acting {rec['acting_s']:.1f} s, updating {rec['updating_s']:.1f} s, "
+                f"{rec['episodes']} episodes, {rec['updates']} updates")
+    if "replay_size" in rec:
+        return f"replay {rec['replay_size']}, labels={rec['labels']}"
+    if "episodes" in rec:
+        return f"{rec['episodes']} episodes in {rec['seconds']:.1f} s, weights {rec['weights']}"
+    return ""
+
+
+def format_table(title: str, records: Sequence[dict]) -> str:
+    """A plain-text table of ``records``: name, B, precision, value, unit, speed-up over B = 1, note."""
+    header = f"{'name':<28} {'B':>5} {'precision':<9} {'value':>10} {'unit':<14} {'×B=1':>7}  note"
+    lines = [title, header, "-" * len(header)]
+    for r in records:
+        ratio = f"{r['vs_b1']:.2f}" if "vs_b1" in r else "—"
+        lines.append(f"{r['name']:<28} {r['batch']:>5} {r['precision']:<9} {r['value']:>10.4g} "
+                     f"{r['unit']:<14} {ratio:>7}  {_note(r)}")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------- CLI
+
+
+def _int_list(text: str) -> tuple[int, ...]:
+    """``"1,16,256"`` → ``(1, 16, 256)``; positive ints only."""
+    try:
+        values = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    p = argparse.ArgumentParser(
+        prog="python -m ebcadrl.bench",
+        description="Throughput of the EB-CADRL pipeline (DESIGN §9): ORCA and env steps, lookahead "
+                    "decisions, SGD updates, end-to-end training and evaluation env-steps, each beside "
+                    "the B = 1 figure. Progress goes to stderr, tables to stdout.",
+    )
+    p.add_argument("section", nargs="?", default="all", choices=[*SECTIONS, "all"],
+                   help="what to measure (default: all, in the order sim, lookahead, train, eval)")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (CUDA when present)")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.add_argument("--json", type=Path, metavar="OUT", help="write all records as a JSON list to OUT")
+    p.add_argument("--batches", type=_int_list, metavar="B,...",
+                   help="batch sizes for sim and lookahead (default sim 1,16,256,1024; lookahead 1,16,256)")
+    p.add_argument("--quick", action="store_true",
+                   help="short smoke run: small batches, ~0.05 s per measurement, one repeat")
+    p.add_argument("--seconds", type=float, help="seconds per timed repeat (default 1, quick 0.05)")
+    p.add_argument("--repeats", type=int, help="timed repeats per measurement, median reported (default 3)")
+    p.add_argument("--precision", choices=PRECISIONS, default="float32",
+                   help="acting precision in train and eval (lookahead always measures both)")
+    p.add_argument("--train-envs", type=_int_list, metavar="B,...",
+                   help="training envs per training-loop run (default 64,1; quick 2)")
+    p.add_argument("--train-seconds", type=float,
+                   help="time budget of each training-loop run, acting + updating (default 30, quick 2)")
+    p.add_argument("--replay-fill", type=int,
+                   help="replay transitions while timing updates (default 100000 = capacity; quick 2000)")
+    p.add_argument("--eval-envs", type=_int_list, metavar="B,...",
+                   help="evaluation envs (default 1,100; quick 2)")
+    p.add_argument("--eval-rounds", type=int, default=1, help="test episodes per eval env (default 1)")
+    p.add_argument("--eval-weights", metavar="PATH",
+                   help="value-network checkpoint for eval (ours or the authors'); default random init")
+    return p
+
+
+def resolve_bench_device(name: str) -> torch.device:
+    """``auto`` → CUDA when present, else CPU; a CUDA device without CUDA is a ``ValueError``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"--device {name}: expected cpu, cuda, cuda:N or auto") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: CUDA is not available on this machine (torch "
+                         f"{torch.__version__}, built {'with' if torch.version.cuda else 'without'} CUDA)")
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"--device {name}: expected cpu, cuda, cuda:N or auto")
+    return device
+
+
+def options_from_args(args: argparse.Namespace) -> BenchOptions:
+    """``BenchOptions`` from the parsed command line, with the (quick) defaults filled in."""
+    q = args.quick
+    for flag, value in (("--threads", args.threads), ("--repeats", args.repeats),
+                        ("--eval-rounds", args.eval_rounds), ("--replay-fill", args.replay_fill)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    for flag, value in (("--seconds", args.seconds), ("--train-seconds", args.train_seconds)):
+        if value is not None and value <= 0:
+            raise ValueError(f"{flag} must be positive, got {value}")
+    return BenchOptions(
+        device=resolve_bench_device(args.device),
+        threads=args.threads,
+        quick=q,
+        batches=args.batches,
+        target_s=args.seconds or (0.05 if q else 1.0),
+        repeats=args.repeats or (1 if q else 3),
+        warmup=1,
+        precision=args.precision,
+        train_envs=args.train_envs or ((2,) if q else (64, 1)),
+        train_seconds=args.train_seconds or (2.0 if q else 30.0),
+        replay_fill=args.replay_fill or (2000 if q else 100_000),
+        eval_envs=args.eval_envs or ((2,) if q else (1, 100)),
+        eval_rounds=args.eval_rounds,
+        eval_weights=args.eval_weights,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the chosen sections, print their tables, write ``--json``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        opts = options_from_args(args)
+    except ValueError as err:
+        parser.error(str(err))
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(opts.threads)
+    torch.manual_seed(0)
+    sections = SECTIONS if args.section == "all" else (args.section,)
+    device_name = torch.cuda.get_device_name(opts.device) if opts.device.type == "cuda" else "cpu"
+    records: list[dict] = []
+    try:
+        for section in sections:
+            new = RUNNERS[section](opts)
+            records += new
+            add_serial_ratios(records)
+            print(format_table(f"\n== {section} ({device_name}, {opts.threads} thread"
+                               f"{'s' if opts.threads > 1 else ''}) ==", new), flush=True)
+            if args.json is not None:  # after every section, so a long run keeps what it measured
+                args.json.write_text(json.dumps(records, indent=2, allow_nan=True))
+    finally:
+        torch.set_num_threads(old_threads)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

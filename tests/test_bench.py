@@ -1,0 +1,126 @@
+"""``python -m ebcadrl.bench``: every section runs in quick mode and writes well-formed records.
+
+No speed is asserted: these tests only check that the measurements run and report what they claim.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from ebcadrl.bench import main, sarl_flops, sarl_layer_shapes
+from ebcadrl.models import SARL
+
+FIELDS = ("name", "batch", "value", "unit", "device", "precision")
+UNITS = {
+    "orca_agent_steps_per_s": "agent-steps/s",
+    "env_steps_per_s": "env-steps/s",
+    "env_steps_autoreset_per_s": "env-steps/s",
+    "lookahead_decisions_per_s": "decisions/s",
+    "lookahead_gflops": "GFLOP/s",
+    "matmul_roof_gflops": "GFLOP/s",
+    "updates_per_s": "updates/s",
+    "train_env_steps_per_s": "env-steps/s",
+    "eval_env_steps_per_s": "env-steps/s",
+}
+
+
+def check_records(records: list[dict], names: set[str], batches: set[int] | None = None) -> None:
+    """Every record has the common fields, a known unit and a positive finite value; ``names`` (and
+    ``batches``, when given) are exactly the ones reported."""
+    assert records, "no records written"
+    for r in records:
+        assert all(k in r for k in FIELDS), r
+        assert r["unit"] == UNITS[r["name"]], r
+        assert r["device"] == "cpu" and r["precision"] in ("float32", "bfloat16"), r
+        assert math.isfinite(r["value"]) and r["value"] > 0, r
+    assert {r["name"] for r in records} == names
+    if batches is not None:
+        assert {r["batch"] for r in records} == batches
+
+
+def run_main(tmp_path: Path, *argv: str) -> list[dict]:
+    """``main(argv + --json)`` in this process (global RNG state preserved); returns the records."""
+    out = tmp_path / "bench.json"
+    with torch.random.fork_rng():
+        assert main([*argv, "--json", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_sim_quick_as_module(tmp_path):
+    out = tmp_path / "sim.json"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "disabled"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "ebcadrl.bench", "sim", "--quick", "--batches", "1,4", "--json", str(out)],
+        capture_output=True, text=True, timeout=180, env=env,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "orca_agent_steps_per_s" in proc.stdout and "RVO2" in proc.stdout  # the table, with the anchor
+    records = json.loads(out.read_text())
+    check_records(records, {"orca_agent_steps_per_s", "env_steps_per_s", "env_steps_autoreset_per_s"}, {1, 4})
+    orca = [r for r in records if r["name"] == "orca_agent_steps_per_s"]
+    assert all(r["rvo2_anchor"] > 0 and r["vs_rvo2"] > 0 for r in orca)
+    assert all(r["vs_b1"] > 0 for r in records)  # every row has its B = 1 figure beside it
+    assert all(r["entities"] == 27 for r in records if r["name"].startswith("env_steps"))
+
+
+def test_lookahead_quick(tmp_path):
+    records = run_main(tmp_path, "lookahead", "--quick", "--batches", "1")
+    check_records(records, {"lookahead_decisions_per_s", "lookahead_gflops", "matmul_roof_gflops"}, {1})
+    assert {(r["name"], r["precision"]) for r in records} == {
+        (name, p) for name in ("lookahead_decisions_per_s", "lookahead_gflops", "matmul_roof_gflops")
+        for p in ("float32", "bfloat16")
+    }
+    for r in records:
+        if r["name"] == "lookahead_gflops":
+            assert r["flops_per_decision"] == pytest.approx(81 * (11_430_200 + 16_200))
+            assert r["roof_fraction"] == pytest.approx(r["value"] / r["roof_gflops"])
+            assert r["network_gflops"] > 0
+        if r["name"] == "lookahead_decisions_per_s":
+            assert 0 < r["network_share"] <= 1
+
+
+def test_train_quick(tmp_path):
+    records = run_main(tmp_path, "train", "--quick")
+    check_records(records, {"updates_per_s", "train_env_steps_per_s"})
+    updates = next(r for r in records if r["name"] == "updates_per_s")
+    assert updates["batch"] == 100 and updates["labels"] == "store" and updates["replay_size"] == 2000
+    loop = next(r for r in records if r["name"] == "train_env_steps_per_s")
+    assert loop["acting_s"] > 0 and loop["updating_s"] > 0 and loop["episodes"] >= 1
+    assert loop["updates"] == loop["episodes"] * loop["updates_per_episode"]
+    assert loop["value"] == pytest.approx(loop["env_steps"] / (loop["acting_s"] + loop["updating_s"]))
+
+
+def test_eval_quick(tmp_path):
+    records = run_main(tmp_path, "eval", "--quick")
+    check_records(records, {"eval_env_steps_per_s"}, {2})
+    assert records[0]["episodes"] == 2 and records[0]["env_steps"] >= 2
+
+
+def test_flop_count_of_the_paper_network():
+    net = SARL(17)
+    # Per entity row: φ_g 17·300 + 300·200, ψ_α 200·200 (g_i half) + 200·200 + 200·1, ψ_h 200·200 + 200·100;
+    # per joint state: ψ_α's g_m half 200·200 and f_v 106·300 + 300·200 + 200·200 + 200·1. Two FLOPs each.
+    per_row = 2 * (17 * 300 + 300 * 200 + 3 * 200 * 200 + 200 + 200 * 100)
+    per_state = 2 * (200 * 200 + 106 * 300 + 300 * 200 + 200 * 200 + 200)
+    matmul, total = sarl_flops(net, states=81, entities=27)
+    assert matmul == 81 * (27 * per_row + per_state) == 81 * 11_430_200
+    assert total - matmul == 81 * 2 * 27 * (200 + 100)  # masked mean of g, attention-weighted sum of h
+    # Chunking changes how the rows are grouped, never how many there are.
+    chunked = sarl_layer_shapes(net, states=1000, entities=27)
+    assert sum(2 * r * i * o for r, i, o in chunked) == 1000 * 11_430_200
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on a machine without CUDA")
+def test_cuda_without_cuda_is_a_clear_error(capsys):
+    with pytest.raises(SystemExit) as err:
+        main(["sim", "--device", "cuda"])
+    assert err.value.code == 2
+    assert "CUDA is not available" in capsys.readouterr().err

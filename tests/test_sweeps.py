@@ -1,0 +1,77 @@
+"""Hydra multirun: one run dir and one W&B run per job, one W&B group per sweep, the sweep table."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from ebcadrl.train import CONF_DIR
+from test_train import REPO, read_wandb_records
+
+TINY = [
+    "+experiment=smoke", "logger=wandb", "algo.il_episodes=4", "algo.il_epochs=1", "algo.episodes=4",
+    "trainer.val_every_episodes=4", "trainer.val_episodes=2", "trainer.test_episodes=2",
+    "trainer.eval_num_envs=2", "env.num_envs=2",
+]
+
+
+def multirun(sweep_dir: Path, *extra: str) -> str:
+    env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "ebcadrl.train", "-m", *TINY, "reward.collision.child=-1,-4", "seed=0,1",
+         f"hydra.sweep.dir={sweep_dir}", *extra],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    return proc.stdout + proc.stderr
+
+
+def wandb_run_groups(run_dir: Path) -> tuple[str, str]:
+    """(run id, group) of the job's offline W&B run."""
+    runs = list((run_dir / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1, runs
+    for record in read_wandb_records(next(runs[0].glob("*.wandb"))):
+        if record.WhichOneof("record_type") == "run":
+            return record.run.run_id, record.run.run_group
+    raise AssertionError(f"no run record in {runs[0]}")
+
+
+@pytest.mark.parametrize("launcher", ["basic", "submitit_local", "joblib"])
+def test_two_by_two_sweep(launcher, tmp_path):
+    extra = [] if launcher == "basic" else [f"hydra/launcher={launcher}"]
+    if launcher == "joblib":
+        extra.append("hydra.launcher.n_jobs=2")
+    sweep = tmp_path / "sweep"
+    multirun(sweep, *extra)
+    runs = sorted(p.parent for p in sweep.glob("*/config.yaml"))
+    assert len(runs) == 4, runs
+    assert len({p.name for p in runs}) == 4
+    assert all("reward.collision.child=" in p.name and "seed=" in p.name for p in runs)
+    for run in runs:
+        assert (run / "eval" / "test" / "metrics.json").is_file()
+    ids_groups = [wandb_run_groups(run) for run in runs]
+    assert len({run_id for run_id, _ in ids_groups}) == 4  # each job finished its own run
+    assert {group for _, group in ids_groups} == {sweep.name}
+
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "-m", "ebcadrl.report", str(sweep), "--out", str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    tables = list(out.glob("sweep*.md"))
+    assert tables, sorted(p.name for p in out.iterdir())
+    text = tables[0].read_text()
+    assert "reward.collision.child" in text and "-4" in text
+
+
+def test_launcher_presets_compose():
+    with initialize_config_dir(version_base="1.3", config_dir=CONF_DIR):
+        slurm = compose(config_name="config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
+        assert slurm.hydra.launcher.gpus_per_node == 1 and slurm.hydra.launcher.array_parallelism == 32
+        assert "SlurmLauncher" in slurm.hydra.launcher._target_
+        local = compose(config_name="config", overrides=["hydra/launcher=local_parallel"], return_hydra_config=True)
+        assert local.hydra.launcher.n_jobs == 2
