@@ -15,3 +15,4 @@ eps_end: 0.05
 eps_decay_episodes: 25000
 labels: store
 loss: l2
+precision: float32

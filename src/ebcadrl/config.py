@@ -45,6 +45,7 @@ class AlgoConfig:
     eps_decay_episodes: int = 25_000
     labels: str = "store"  # store: TD labels when transitions are stored (Algorithm 2); sample: at sampling
     loss: str = "l2"
+    precision: str = "float32"  # of the SGD updates: float32 or bfloat16 (autocast; weights stay float32)
 
 
 @dataclass
@@ -170,6 +171,8 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(
             f"algo.replay_capacity ({a.replay_capacity}) must be >= algo.batch_size ({a.batch_size})"
         )
+    if a.precision not in ("float32", "bfloat16"):
+        raise ValueError(f"algo.precision must be 'float32' or 'bfloat16', got {a.precision!r}")
     if cfg.logger.backend not in LOGGER_BACKENDS:
         raise ValueError(f"logger.backend must be one of {LOGGER_BACKENDS}, got {cfg.logger.backend!r}")
 

@@ -101,6 +101,8 @@ class Trainer:
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.ws_weights = asdict(cfg.trainer.ws)
         self._pending_rng: dict | None = None
+        self._video_env: CrowdNavEnv | None = None
+        self._update_autocast = cfg.algo.precision == "bfloat16"
 
     # ------------------------------------------------------------------ paths
     @property
@@ -211,7 +213,20 @@ class Trainer:
             )
         self._append_csv(self.run_dir / "metrics" / "val.csv", {"episode": c.episodes, **summary})
         log_scalars(self.logger, {f"val/{k}": v for k, v in summary.items()}, step=c.episodes)
+        if self.cfg.logger.video and type(self.logger).__name__ == "WandbLogger":
+            self._log_validation_video()
         return summary
+
+    def _log_validation_video(self) -> None:
+        """One validation scene (scene 0), played greedily and logged to W&B as a video."""
+        from ebcadrl.render import log_episode_video, record_episode, render_frames  # matplotlib: lazily
+
+        if self._video_env is None:
+            self._video_env = CrowdNavEnv(
+                self.cfg.env, self.cfg.entities, self.cfg.reward, num_envs=1, split="val", device=self.device
+            )
+        episode = record_episode(self._video_env, self.lookahead, 0)
+        log_episode_video(self.logger, render_frames(episode), step=self.counters.episodes)
 
     def test(self) -> dict[str, float]:
         """Evaluate the best model (or the last, if none was validated) on the test scenes."""
@@ -330,7 +345,8 @@ class Trainer:
     def _update(self) -> None:
         """One SGD step on a replay batch, then the target updater's step."""
         batch = self.replay.sample()
-        loss = self.loss(batch)["loss_value"]
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._update_autocast):
+            loss = self.loss(batch)["loss_value"]
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
