@@ -11,8 +11,9 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from ebcadrl.sim.env import ORCA_RADIUS_PAD, OrcaConfig
-from ebcadrl.sim.orca import orca_velocities, preferred_velocity
+from ebcadrl.sim.entities import EntityType
+from ebcadrl.sim.env import ORCA_RADIUS_PAD, OrcaConfig, orca_step
+from ebcadrl.sim.orca import preferred_velocity
 
 
 class OrcaRobotPolicy(TensorDictModuleBase):
@@ -48,7 +49,7 @@ class OrcaRobotPolicy(TensorDictModuleBase):
         ent_vel = td["entities", "velocity"]
         ent_speed = torch.linalg.vector_norm(ent_vel, dim=-1)
         # Entities are static for the robot when they never move (obstacles, wall discs): type 3.
-        static = td["entities", "type"] == 3
+        static = td["entities", "type"] == EntityType.OBSTACLE
         position = torch.cat([robot_pos, td["entities", "position"]], dim=-2)
         velocity = torch.cat([robot_vel, ent_vel], dim=-2)
         # The entities' own preferred velocities are unknown to the robot: their current velocity stands in.
@@ -64,19 +65,16 @@ class OrcaRobotPolicy(TensorDictModuleBase):
         present = torch.cat([torch.ones_like(static[..., :1]), td["entities", "present"]], dim=-1)
         static_all = torch.cat([torch.zeros_like(static[..., :1]), static], dim=-1)
         with torch.no_grad():
-            new_velocity = orca_velocities(
+            new_velocity = orca_step(
+                o,
                 position,
                 velocity,
                 pref_all,
                 radius,
                 max_speed,
-                time_step=dt,
-                neighbor_dist=o.neighbor_dist,
-                max_neighbors=o.max_neighbors,
-                time_horizon=o.time_horizon,
                 static=static_all,
                 present=present,
-                static_responsibility=o.static_responsibility,
+                time_step=dt,
             )
         td.set("action", new_velocity[..., 0, :])
         return td

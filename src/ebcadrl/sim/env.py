@@ -76,6 +76,36 @@ def validate_env(cfg: EnvConfig, prefix: str = "env") -> None:
         )
 
 
+def orca_step(
+    cfg: OrcaConfig,
+    position: torch.Tensor,
+    velocity: torch.Tensor,
+    pref_velocity: torch.Tensor,
+    radius: torch.Tensor,
+    max_speed: torch.Tensor,
+    *,
+    static: torch.Tensor,
+    present: torch.Tensor,
+    time_step: float,
+) -> torch.Tensor:
+    """``orca_velocities`` with the parameters of ``cfg``; tensors ``[..., N, 2]`` / ``[..., N]``,
+    returns the new velocities ``[..., N, 2]`` (m/s)."""
+    return orca_velocities(
+        position,
+        velocity,
+        pref_velocity,
+        radius,
+        max_speed,
+        time_step=time_step,
+        neighbor_dist=cfg.neighbor_dist,
+        max_neighbors=cfg.max_neighbors,
+        time_horizon=cfg.time_horizon,
+        static=static,
+        present=present,
+        static_responsibility=cfg.static_responsibility,
+    )
+
+
 class CrowdNavEnv(EnvBase):
     """Batched crowd navigation: ``B`` scenes, each a robot and up to ``N`` typed entities.
 
@@ -244,19 +274,8 @@ class CrowdNavEnv(EnvBase):
             max_speed = torch.cat([max_speed, s["robot_v_pref"].unsqueeze(-1)], dim=-1)
             static = torch.cat([static, torch.zeros_like(static[..., :1])], dim=-1)
             present = torch.cat([present, torch.ones_like(present[..., :1])], dim=-1)
-        new_velocity = orca_velocities(
-            position,
-            velocity,
-            pref,
-            radius,
-            max_speed,
-            time_step=dt,
-            neighbor_dist=o.neighbor_dist,
-            max_neighbors=o.max_neighbors,
-            time_horizon=o.time_horizon,
-            static=static,
-            present=present,
-            static_responsibility=o.static_responsibility,
+        new_velocity = orca_step(
+            o, position, velocity, pref, radius, max_speed, static=static, present=present, time_step=dt
         )[..., : self.num_entities, :]
         return s["ent_position"] + new_velocity * dt, new_velocity
 
