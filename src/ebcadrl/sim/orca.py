@@ -46,6 +46,7 @@ _RESPONSIBILITIES = ("full", "half")
 _HOST_DEVICES = ("cpu",)
 _BLOCK_AGENTS = 8192  # agents per block on the CPU (larger batches are solved block by block)
 _LAZY_MIN = 50000  # rows * lines² from which LP1 is solved lazily on gathered rows (CPU) rather than up front
+_PAIRS_MIN = 1024  # LP3 rows * lines from which only the (line, row) pairs it may use are solved (CPU)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -264,8 +265,11 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
     failed = _lt(begin, float(K))  # without gathering rows, LP2's successes come along (begin = K)
     b_idx = begin.clamp_max(K - 1).to(torch.long)
     gb = torch.gather(G, 0, b_idx.view(1, 1, S).expand(1, 4, S))[0]
-    keep = _lt(lines[: K - 1].view(K - 1, 1), begin, (K - 1, S)).mul_(valid[: K - 1])
-    inner, ok = _inner_lp2(_projected(gb, G[: K - 1], keep), gb, radius, lazy_ok)
+    # line b is projected against the lines q < b; on the CPU the trailing slots that no row uses (direction
+    # 0: never violated, and no later line they could constrain) are left out
+    Q = max(1, min(K - 1, int(begin.max()))) if lazy_ok else K - 1
+    keep = _lt(lines[:Q].view(Q, 1), begin, (Q, S)).mul_(valid[:Q])
+    inner, ok = _inner_lp2(_projected(gb, G[:Q], keep), gb, radius, lazy_ok)
     res = _pick(ok.mul_(failed), inner, res)  # a failed inner LP2 keeps the saved result
     e = gb[_PX : _PY + 1] - res
     distance = gb[_DX] * e[1] - gb[_DY] * e[0]
@@ -285,10 +289,26 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
         T = S
         G2, valid2, later2, res2, dist2, rad2 = G, valid, later * more, res, distance, radius
     gi = G2.transpose(0, 1)  # [4, K, T]: line i of every row
-    q = lines[: K - 1].view(K - 1, 1, 1)
-    keep2 = _lt(q, lines.view(1, K, 1), (K - 1, K, 1)) * valid2[: K - 1].unsqueeze(1) * later2.unsqueeze(0)
-    P = _projected(gi, G2[: K - 1].unsqueeze(2), keep2).view(K - 1, 4, K * T)
-    inner, ok = _inner_lp2(P, gi.reshape(4, K * T), rad2.repeat(K), lazy_ok)
+    if lazy_ok and K * T >= _PAIRS_MIN:
+        # only the (line, row) pairs with a later line can ever be picked: solve those, gathered (the others
+        # keep ok = 0 and a finite result that the pass below multiplies by 0)
+        pairs = later2.view(K * T).nonzero().squeeze(1)  # i * T + t
+        pi = pairs.div(T, rounding_mode="floor")
+        pt = pairs - pi * T
+        gip = gi.reshape(4, K * T).index_select(1, pairs)
+        Q = int(pi.max())  # line i is projected against q < i (pairs has i >= 1), as above
+        pif = pi.to(torch.float32)
+        keep2 = _lt(lines[:Q].view(Q, 1), pif, (Q, pairs.numel())).mul_(valid2[:Q].index_select(1, pt))
+        P = _projected(gip, G2[:Q].index_select(2, pt), keep2)
+        inner_p, ok_p = _inner_lp2(P, gip, rad2.index_select(0, pt), lazy_ok)
+        inner = torch.zeros(2, K * T, dtype=torch.float32, device=dev).index_copy_(1, pairs, inner_p)
+        ok = torch.zeros(K * T, dtype=torch.float32, device=dev).index_copy_(0, pairs, ok_p)
+    else:
+        q = lines[: K - 1].view(K - 1, 1, 1)
+        keep2 = _lt(q, lines.view(1, K, 1), (K - 1, K, 1)) * valid2[: K - 1].unsqueeze(1)
+        keep2 = keep2 * later2.unsqueeze(0)
+        P = _projected(gi, G2[: K - 1].unsqueeze(2), keep2).view(K - 1, 4, K * T)
+        inner, ok = _inner_lp2(P, gi.reshape(4, K * T), rad2.repeat(K), lazy_ok)
     inner, ok = inner.view(2, K, T), ok.view(K, T)
     for i in range(1, K):
         gl = G2[i]
@@ -494,12 +514,13 @@ def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, n
         pxa, pya, vxa, vya, ra = px.view(A), py.view(A), vx.view(A), vy.view(A), rad.view(A)
 
         # --- ORCA lines [K, A] (orca.md §3)
-        xx = nb[0] - pxa  # relative position p_B - p_A
-        xy = nb[1] - pya
-        nux = vxa - nb[2]  # relative velocity v_A - v_B
-        nuy = vya - nb[3]
-        d2 = xx * xx + xy * xy
-        R = ra + nb[4]
+        # (nb is a fresh gather: its rows are overwritten in place, same operations, fewer temporaries)
+        xx = nb[0].sub_(pxa)  # relative position p_B - p_A
+        xy = nb[1].sub_(pya)
+        nux = torch.sub(vxa, nb[2], out=nb[2])  # relative velocity v_A - v_B
+        nuy = torch.sub(vya, nb[3], out=nb[3])
+        d2 = (xx * xx).add_(xy * xy)
+        R = nb[4].add_(ra)  # r_B + r_A = r_A + r_B (addition commutes exactly)
         R2 = R * R
         coll = _le(d2, R2)  # collision (d² <= R²) uses 1/Δt in place of 1/τ
         not_coll = 1.0 - coll
@@ -522,14 +543,11 @@ def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, n
         # legs
         leg = _sqrt((d2 - R2).clamp_min_(0.0))
         inv_d2 = torch.addcmul(coll, d2, not_coll).reciprocal_()
-        left = _gt(_det(xx, xy, wx, wy), 0.0)
-        a1 = xx * leg
-        b1 = xy * R
-        c1 = xx * R
-        e1 = xy * leg
-        not_left = 1.0 - left
-        ldx = _pick(left, a1 - b1, (a1 + b1).neg_(), not_left).mul_(inv_d2)
-        ldy = _pick(left, c1 + e1, c1 - e1, not_left).mul_(inv_d2)
+        # sl = +1 on the left leg, -1 on the right one: ldx = sl*(a1 - sl*b1), i.e. a1 - b1 or -(a1 + b1), and
+        # ldy = c1 + sl*e1, i.e. c1 + e1 or c1 - e1 (products by +-1 and x + (-y) = x - y are exact)
+        sl = _gt(_det(xx, xy, wx, wy), 0.0).mul_(2.0).sub_(1.0)
+        ldx = (xx * leg).sub_((xy * R).mul_(sl)).mul_(sl).mul_(inv_d2)
+        ldy = (xx * R).add_((xy * leg).mul_(sl)).mul_(inv_d2)
         dp = nux * ldx + nuy * ldy
         dirx = _pick(circ, uwy, ldx, not_circ)
         diry = _pick(circ, uwx.neg(), ldy, not_circ)

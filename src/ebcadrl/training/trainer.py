@@ -180,6 +180,10 @@ class Trainer:
         with warnings.catch_warnings():  # HardUpdate warns on a second init_; the copy is what we want
             warnings.simplefilter("ignore", UserWarning)
             self.target_updater.init_()
+        save_atomic(  # the imitation start, for comparisons with what RL adds
+            {"method": self.cfg.method, "value_network": self.value_network.state_dict(), "episode": 0},
+            self.ckpt_dir / "imitation.pt",
+        )
         demo = summarize(records, self.ws_weights)
         metrics = {f"il/{k}": demo[k] for k in ("SR", "CR", "Time")}
         metrics["il/final_loss"] = losses[-1] if losses else math.nan
