@@ -339,7 +339,11 @@ def test_property_finite_bounded_and_row_independent(n, batch, k, seed):
     present = torch.rand(batch, n, generator=torch.Generator().manual_seed(seed + 1)) < 0.85
     out = _orca(p, v, pref, radius, vmax, static=static, present=present, max_neighbors=k)
     assert torch.isfinite(out).all()
-    assert (out.norm(dim=-1) <= vmax * (1 + 1e-5)).all()  # LP2 and LP3 stay in the speed disc
+    # LP2 and LP3 stay in the speed disc up to float32 rounding of the line/disc intersection: where a
+    # line grazes the disc (discriminant near 0 in LP1) RVO2 itself overshoots by up to ~6e-5 relative
+    # (hypothesis found n=5, batch=3, k=4, seed=328: 0.57867289 vs 0.57865214; the scalar RVO2
+    # restatement above gives the same bits), so the bound is 1e-4 relative.
+    assert (out.norm(dim=-1) <= vmax * (1 + 1e-4)).all()
     assert torch.equal(out[~present | static], torch.zeros(int((~present | static).sum()), 2))
     for b in range(batch):
         row = _orca(p[b], v[b], pref[b], radius[b], vmax[b], static=static[b], present=present[b],
