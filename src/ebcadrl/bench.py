@@ -35,6 +35,7 @@ from pathlib import Path
 
 import torch
 
+from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config
 from ebcadrl.models.sarl import SARL
 from ebcadrl.sim.orca_bench import benchmark_orca
@@ -680,6 +681,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as err:
         parser.error(str(err))
     old_threads = torch.get_num_threads()
+    tune_allocator()  # as every entry point does (ebcadrl.allocator)
     torch.set_num_threads(opts.threads)
     torch.manual_seed(0)
     sections = SECTIONS if args.section == "all" else (args.section,)

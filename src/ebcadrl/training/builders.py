@@ -12,6 +12,7 @@ from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffe
 from torchrl.envs import EnvBase, ParallelEnv
 from torchrl.modules import EGreedyModule
 
+from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config, validate_config
 from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
@@ -33,9 +34,10 @@ def resolve_device(name: str) -> torch.device:
 
 
 def configure_torch(cfg: Config) -> None:
-    """Threads and seed (``trainer.threads``, ``seed``) for this process."""
+    """Threads, seed (``trainer.threads``, ``seed``) and allocator thresholds for this process."""
     if cfg.trainer.threads < 1:
         raise ValueError(f"trainer.threads must be >= 1, got {cfg.trainer.threads}")
+    tune_allocator()
     torch.set_num_threads(cfg.trainer.threads)
     torch.manual_seed(cfg.seed)
 
