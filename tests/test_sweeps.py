@@ -73,5 +73,7 @@ def test_launcher_presets_compose():
         slurm = compose(config_name="config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
         assert slurm.hydra.launcher.gpus_per_node == 1 and slurm.hydra.launcher.array_parallelism == 32
         assert "SlurmLauncher" in slurm.hydra.launcher._target_
-        local = compose(config_name="config", overrides=["hydra/launcher=local_parallel"], return_hydra_config=True)
+        local = compose(
+            config_name="config", overrides=["hydra/launcher=local_parallel"], return_hydra_config=True
+        )
         assert local.hydra.launcher.n_jobs == 2
