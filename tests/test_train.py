@@ -201,6 +201,13 @@ def test_wandb_offline_run_holds_val_and_test_history(tmp_path):
             keys.update(item.key or "/".join(item.nested_key) for item in record.history.item)
     assert "val/WS" in keys and "test/SR" in keys, sorted(keys)[:40]
 
+    # resume=true continues into the same W&B run id
+    run_id = (tmp_path / "wandb_run_id.txt").read_text()
+    assert runs[0].name.endswith(run_id)
+    finish(cli("+experiment=smoke", "logger=wandb", "logger.mode=offline", *FAST, "resume=true",
+               f"hydra.run.dir={tmp_path}"), timeout=300)
+    assert {p.name.rsplit("-", 1)[-1] for p in (tmp_path / "wandb").glob("offline-run-*")} == {run_id}
+
 
 def read_wandb_records(path: Path):
     """The protobuf records of an offline ``.wandb`` file (W&B's LevelDB-style log: a 7-byte file

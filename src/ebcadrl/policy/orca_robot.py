@@ -11,6 +11,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from ebcadrl.policy.lookahead import OBSERVATION_KEYS
 from ebcadrl.sim.entities import EntityType
 from ebcadrl.sim.env import ORCA_RADIUS_PAD, OrcaConfig, orca_step
 from ebcadrl.sim.orca import preferred_velocity
@@ -19,18 +20,8 @@ from ebcadrl.sim.orca import preferred_velocity
 class OrcaRobotPolicy(TensorDictModuleBase):
     """Writes ``action`` (``[B, 2]`` m/s): the robot's ORCA velocity for the current observation."""
 
-    in_keys = [
-        ("robot", "position"),
-        ("robot", "velocity"),
-        ("robot", "goal"),
-        ("robot", "radius"),
-        ("robot", "v_pref"),
-        ("entities", "position"),
-        ("entities", "velocity"),
-        ("entities", "radius"),
-        ("entities", "present"),
-        ("entities", "type"),
-    ]
+    # What the lookahead reads, less the oracle preview and the clock: ORCA needs the current state only.
+    in_keys = [k for k in OBSERVATION_KEYS if isinstance(k, tuple) and not k[1].startswith("next_")]
     out_keys = ["action"]
 
     def __init__(self, orca: OrcaConfig, *, time_step: float, safety_space: float = 0.15) -> None:

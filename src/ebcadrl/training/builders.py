@@ -19,7 +19,7 @@ from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_u
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.sim.env import CrowdNavEnv
-from ebcadrl.training.loggers import make_logger
+from ebcadrl.training.loggers import make_logger, read_run_id, write_run_id
 from ebcadrl.training.trainer import Trainer
 
 
@@ -155,7 +155,9 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         project=cfg.logger.project,
         group=cfg.logger.group or sweep_group,
         config=asdict(cfg),
+        run_id=read_run_id(run_dir) if cfg.resume else None,
     )
+    write_run_id(run_dir, logger)
     return Trainer(
         cfg,
         run_dir=run_dir,

@@ -77,3 +77,19 @@ def close_logger(logger: Logger | None) -> None:
         return
     if type(logger).__name__ == "WandbLogger":
         logger.experiment.finish()
+
+
+RUN_ID_FILE = "wandb_run_id.txt"
+
+
+def write_run_id(run_dir: str | Path, logger: Logger | None) -> None:
+    """Remember the W&B run id in ``run_dir`` so that ``resume=true`` continues the same W&B run."""
+    run_id = logger_run_id(logger)
+    if run_id:
+        (Path(run_dir) / RUN_ID_FILE).write_text(run_id)
+
+
+def read_run_id(run_dir: str | Path) -> str | None:
+    """The W&B run id a previous job of this run dir wrote, if any."""
+    path = Path(run_dir) / RUN_ID_FILE
+    return path.read_text().strip() if path.is_file() else None

@@ -33,7 +33,7 @@ from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.checkpoint import load_checkpoint, rng_state, save_atomic, set_rng_state
 from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
-from ebcadrl.training.loggers import log_scalars, logger_run_id
+from ebcadrl.training.loggers import log_scalars
 from ebcadrl.training.transitions import state_features  # noqa: F401  (re-exported for callers)
 
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
@@ -115,8 +115,8 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
     def save(self) -> None:
-        """Write ``checkpoints/last.pt`` atomically: model, target, optimizer, replay, counters, RNG,
-        the training envs' simulator state and the logger's run id."""
+        """Write ``checkpoints/last.pt`` atomically: model, target, optimizer, replay, counters, RNG
+        and the training envs' simulator state."""
         state: dict[str, Any] = {
             "method": self.cfg.method,
             "value_network": self.value_network.state_dict(),
@@ -126,7 +126,6 @@ class Trainer:
             "counters": asdict(self.counters),
             "epsilon": float(self.egreedy.eps),
             "rng": rng_state(),
-            "logger_id": logger_run_id(self.logger),
         }
         if isinstance(self.train_env, CrowdNavEnv) and self.train_env._state is not None:
             state["simulator"] = self.train_env.simulator_state()
