@@ -34,7 +34,6 @@ from ebcadrl.training.checkpoint import load_checkpoint, rng_state, save_atomic,
 from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
 from ebcadrl.training.loggers import log_scalars
-from ebcadrl.training.transitions import state_features  # noqa: F401  (re-exported for callers)
 
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
 
@@ -151,6 +150,14 @@ class Trainer:
         for name in ("train.csv", "val.csv"):
             self._truncate_csv(self.run_dir / "metrics" / name, self.counters.episodes)
 
+    def _save_weights(self, path: Path, *, episode: int, **extra: Any) -> None:
+        """A weights-only checkpoint (what ``ebcadrl.evaluate`` reads): method, value network, episode."""
+        save_atomic(
+            {"method": self.cfg.method, "value_network": self.value_network.state_dict(), "episode": episode,
+             **extra},
+            path,
+        )
+
     # --------------------------------------------------------------- phases
     def imitation(self) -> dict[str, float]:
         """Demonstrations by the ORCA robot, Monte-Carlo labels, fit; fills the replay buffer."""
@@ -179,10 +186,7 @@ class Trainer:
         with warnings.catch_warnings():  # HardUpdate warns on a second init_; the copy is what we want
             warnings.simplefilter("ignore", UserWarning)
             self.target_updater.init_()
-        save_atomic(  # the imitation start, for comparisons with what RL adds
-            {"method": self.cfg.method, "value_network": self.value_network.state_dict(), "episode": 0},
-            self.ckpt_dir / "imitation.pt",
-        )
+        self._save_weights(self.ckpt_dir / "imitation.pt", episode=0)  # the start RL is compared with
         demo = summarize(records, self.ws_weights)
         metrics = {f"il/{k}": demo[k] for k in ("SR", "CR", "Time")}
         metrics["il/final_loss"] = losses[-1] if losses else math.nan
@@ -205,15 +209,7 @@ class Trainer:
         c = self.counters
         if summary["WS"] > c.best_ws:
             c.best_ws, c.best_episode = summary["WS"], c.episodes
-            save_atomic(
-                {
-                    "method": self.cfg.method,
-                    "value_network": self.value_network.state_dict(),
-                    "episode": c.episodes,
-                    "val": summary,
-                },
-                self.best_path,
-            )
+            self._save_weights(self.best_path, episode=c.episodes, val=summary)
         self._append_csv(self.run_dir / "metrics" / "val.csv", {"episode": c.episodes, **summary})
         log_scalars(self.logger, {f"val/{k}": v for k, v in summary.items()}, step=c.episodes)
         if self.cfg.logger.video and type(self.logger).__name__ == "WandbLogger":
