@@ -18,8 +18,11 @@ resume: false
 hydra:
   job:
     chdir: false
+    config:
+      override_dirname:  # sweep job dirs are named after what defines the run, not how it was watched
+        exclude_keys: [logger, trainer.progress, trainer.threads, trainer.device, resume]
   run:
     dir: outputs/${method}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${method}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}-${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}-${short_dirname:${hydra.job.override_dirname}}

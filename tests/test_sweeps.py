@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import sys
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from ebcadrl.train import CONF_DIR
 from test_train import REPO, read_wandb_records
@@ -20,11 +22,13 @@ TINY = [
 ]
 
 
-def multirun(sweep_dir: Path, *extra: str) -> str:
+TWO_BY_TWO = ("reward.collision.child=-1,-4", "seed=0,1")
+
+
+def multirun(sweep_dir: Path, *extra: str, sweep: tuple[str, ...] = TWO_BY_TWO) -> str:
     env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
-        [sys.executable, "-m", "ebcadrl.train", "-m", *TINY, "reward.collision.child=-1,-4", "seed=0,1",
-         f"hydra.sweep.dir={sweep_dir}", *extra],
+        [sys.executable, "-m", "ebcadrl.train", "-m", *TINY, *sweep, f"hydra.sweep.dir={sweep_dir}", *extra],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
@@ -52,6 +56,7 @@ def test_two_by_two_sweep(launcher, tmp_path):
     assert len(runs) == 4, runs
     assert len({p.name for p in runs}) == 4
     assert all("reward.collision.child=" in p.name and "seed=" in p.name for p in runs)
+    assert not any("logger=" in p.name for p in runs)  # how a run is watched does not name it
     for run in runs:
         assert (run / "eval" / "test" / "metrics.json").is_file()
     ids_groups = [wandb_run_groups(run) for run in runs]
@@ -77,3 +82,20 @@ def test_launcher_presets_compose():
             config_name="config", overrides=["hydra/launcher=local_parallel"], return_hydra_config=True
         )
         assert local.hydra.launcher.n_jobs == 2
+
+
+def test_optuna_sweeper_maximises_validation_ws(tmp_path):
+    """``hydra/sweeper=optuna_ws``: each trial samples the reward weights in their ranges and reports the
+    job's best validation WS; the study's best value is the best of those."""
+    pytest.importorskip("hydra_plugins.hydra_optuna_sweeper", reason="the `launchers` extra is not installed")
+    sweep = tmp_path / "optuna"
+    multirun(sweep, "hydra/sweeper=optuna_ws", "hydra.sweeper.n_trials=2", "logger=csv", sweep=())
+    runs = sorted(p.parent for p in sweep.glob("*/config.yaml"))
+    assert len(runs) == 2, runs
+    best = []
+    for run in runs:
+        cfg = OmegaConf.load(run / "config.yaml")
+        assert -4.0 <= cfg.reward.collision.child <= -1.0 and -3.0 <= cfg.reward.collision.bicycle <= -0.5
+        best.append(max(float(row["WS"]) for row in csv.DictReader((run / "metrics" / "val.csv").open())))
+    results = OmegaConf.load(sweep / "optimization_results.yaml")
+    assert results.best_value == pytest.approx(max(best))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -61,14 +62,15 @@ def finish(proc: subprocess.Popen, timeout: float = 300) -> str:
 def test_every_method_preset_trains_end_to_end(method, tmp_path):
     cfg = compose_cfg(f"+experiment=[{method},smoke]", *FAST)
     assert cfg.method == method
-    summary = run(cfg, tmp_path)
+    summary, best_val_ws = run(cfg, tmp_path)
     assert (tmp_path / "checkpoints" / "last.pt").is_file() and (
         tmp_path / "checkpoints" / "best.pt"
     ).is_file()
     metrics = json.loads((tmp_path / "eval" / "test" / "metrics.json").read_text())
     assert metrics["episodes"] == 4 and metrics["SR"] == summary["SR"]
     assert (tmp_path / "eval" / "test" / "episodes.csv").read_text().count("\n") == 5
-    assert (tmp_path / "metrics" / "val.csv").is_file()
+    val_ws = [float(row["WS"]) for row in csv.DictReader((tmp_path / "metrics" / "val.csv").open())]
+    assert best_val_ws == max(val_ws)  # what Hydra sweepers maximise (hydra/sweeper=optuna_ws)
     state = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
     assert state["counters"]["episodes"] >= 12 and state["counters"]["il_done"]
     assert state["counters"]["updates"] == 4 * state["counters"]["episodes"]
@@ -173,8 +175,8 @@ def test_two_workers_train_end_to_end(tmp_path):
     """``trainer.num_workers=2``: the collector runs a ParallelEnv of two batched envs."""
     cfg = compose_cfg("+experiment=smoke", "trainer.num_workers=2", *FAST)
     one = compose_cfg("+experiment=smoke", *FAST)
-    summary = run(cfg, tmp_path / "two")
-    single = run(one, tmp_path / "one")
+    summary, _ = run(cfg, tmp_path / "two")
+    single, _ = run(one, tmp_path / "one")
     two_state, one_state = _last_state(tmp_path / "two"), _last_state(tmp_path / "one")
     # Same schedule: each finished episode buys the same number of updates, and both pass the target.
     for state in (two_state, one_state):

@@ -7,6 +7,7 @@ or a wrong type fails at start with the key's name.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -177,9 +178,24 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"logger.backend must be one of {LOGGER_BACKENDS}, got {cfg.logger.backend!r}")
 
 
+MAX_DIRNAME = 120  # characters of a sweep job's dir name taken from its overrides (file systems stop at 255)
+
+
+def short_dirname(name: str) -> str:
+    """A sweep job's dir name from Hydra's ``override_dirname``: unchanged up to ``MAX_DIRNAME``
+    characters, else its first ``MAX_DIRNAME - 9`` and an 8-hex-digit hash of the whole, so that long
+    sweeps (many overrides, Optuna's full-precision floats) still get distinct, legal names."""
+    if len(name) <= MAX_DIRNAME:
+        return name
+    return f"{name[: MAX_DIRNAME - 9]}~{hashlib.sha1(name.encode()).hexdigest()[:8]}"
+
+
 def register_configs() -> None:
-    """Register the schema under the name ``config_schema`` (idempotent)."""
+    """Register the schema under the name ``config_schema`` and the ``short_dirname`` resolver that
+    ``conf/config.yaml`` names sweep dirs with (idempotent)."""
     ConfigStore.instance().store(name="config_schema", node=Config)
+    if not OmegaConf.has_resolver("short_dirname"):
+        OmegaConf.register_new_resolver("short_dirname", short_dirname)
 
 
 def to_objects(cfg: DictConfig | Config) -> Config:

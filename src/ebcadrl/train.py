@@ -8,6 +8,7 @@ writes everything to the Hydra run dir.
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import hydra
@@ -24,8 +25,10 @@ log = logging.getLogger(__name__)
 register_configs()
 
 
-def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> dict[str, float]:
-    """Train one job into ``run_dir``; returns the test metrics."""
+def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> tuple[dict[str, float], float]:
+    """Train one job into ``run_dir``; returns (the test metrics, the best validation WS).
+
+    The best validation WS is NaN when the job never validated (``trainer.val_episodes=0``)."""
     configure_torch(cfg)
     trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group)
     try:
@@ -34,12 +37,14 @@ def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> dict[s
         close_logger(trainer.logger)
     row = ", ".join(f"{k} {summary[k]:.3f}" for k in ("SR", "CR", "Time", "WS") if k in summary)
     log.info("test (%s): %s", cfg.method, row)
-    return summary
+    best_ws = trainer.counters.best_ws
+    return summary, (best_ws if math.isfinite(best_ws) else math.nan)
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
 def main(dcfg: DictConfig) -> float:
-    """Hydra entry point; returns validation-free test WS (for sweepers that maximise it)."""
+    """Hydra entry point; returns the best validation WS, the objective of ``hydra/sweeper=optuna_ws``
+    (the test split never chooses anything)."""
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
     sweep_group = Path(hc.sweep.dir).name if hc.mode.name == "MULTIRUN" else None
@@ -49,8 +54,8 @@ def main(dcfg: DictConfig) -> float:
     except ValueError as err:
         raise SystemExit(f"ebcadrl.train: invalid configuration: {err}") from None
     OmegaConf.save(dcfg, run_dir / "config.yaml", resolve=True)
-    summary = run(cfg, run_dir, sweep_group=sweep_group)
-    return float(summary["WS"])
+    _, best_val_ws = run(cfg, run_dir, sweep_group=sweep_group)
+    return float(best_val_ws)
 
 
 if __name__ == "__main__":
