@@ -92,6 +92,30 @@ def test_free_replay_matches_rvo2(orca_reference, name, mode):
         assert worst == 0.0
 
 
+def data_final_position(data):
+    return torch.tensor(data["steps"][-1]["position"], dtype=torch.float32)
+
+
+def test_compiled_lines_give_the_same_bits(orca_reference):
+    """``compile=True`` (torch.compile of the neighbour/line stage) changes no bit: RVO2's 27-entity
+    scene for 40 free steps (per-agent parameters, static discs) and a batch with absent agents."""
+    data, s = _load(orca_reference, "square_crossing_24_static_3")
+    dt = data["timeStep"]
+    p, v = s["position"].clone(), s["velocity"].clone()
+    q, w = p.clone(), v.clone()
+    for pref, _, _ in _steps(data):
+        v = _step(s, p, v, pref, dt)
+        w = _step(s, q, w, pref, dt, compile=True)
+        assert torch.equal(w, v)
+        p, q = p + v * dt, q + w * dt
+    assert torch.equal(q, data_final_position(data))  # and both are RVO2's trajectory
+    pos, vel, pref, radius, vmax, static = _random_state(12, 9, seed=5)
+    present = torch.rand(12, 9, generator=torch.Generator().manual_seed(6)) < 0.7
+    kw = dict(static=static, present=present)
+    eager = _orca(pos, vel, pref, radius, vmax, **kw)
+    assert torch.equal(_orca(pos, vel, pref, radius, vmax, **kw, compile=True), eager)
+
+
 def test_dense_grid_stepwise(orca_reference, mode):
     """dense_grid_25 resynchronised every step: >= 99% of agent-steps within 1e-4 m/s of RVO2.
 
@@ -354,7 +378,7 @@ def test_property_finite_bounded_and_row_independent(n, batch, k, seed):
 def test_benchmark_records():
     recs = benchmark_orca(batch_sizes=(2,), steps=1, warmup=1, repeats=1)
     assert recs == [{"name": "orca_agent_steps_per_s", "batch": 2, "value": recs[0]["value"],
-                     "unit": "agent-steps/s", "device": "cpu"}]
+                     "unit": "agent-steps/s", "device": "cpu", "compiled": False}]
     assert recs[0]["value"] > 0
 
 

@@ -13,12 +13,12 @@ env:
 algo:
   il_episodes: 500
   il_epochs: 10
-  episodes: 1000
+  episodes: 600
   updates_per_episode: 25
   target_update_episodes: 20
   eps_start: 0.5
   eps_end: 0.05
-  eps_decay_episodes: 1000
+  eps_decay_episodes: 600
 trainer:
   val_every_episodes: 500
   val_episodes: 100

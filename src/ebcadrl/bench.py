@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import math
 import signal
@@ -68,6 +69,7 @@ class BenchOptions:
     eval_envs: tuple[int, ...]
     eval_rounds: int  # episodes per env row in eval
     eval_weights: str | None
+    orca_compile: bool = False  # also time ORCA with its compiled neighbour/line stage
 
     def section_batches(self, section: str) -> tuple[int, ...]:
         """Batch sizes of ``section``: ``--batches`` or the section's (quick) default."""
@@ -136,19 +138,21 @@ def record(name: str, batch: int, value: float, unit: str, opts: BenchOptions, p
 # ------------------------------------------------------------------------------------------------- sim
 
 
-def bench_orca(batch: int, opts: BenchOptions) -> dict:
+def bench_orca(batch: int, opts: BenchOptions, compile: bool = False) -> dict:
     """ORCA agent-steps/s (one agent-step: one of the 27 entities advanced by one 0.25 s step) of
-    ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``."""
+    ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``.
+    ``compile``: with the compiled neighbour/line stage (``orca_velocities(compile=True)``)."""
     device = str(opts.device)
     warm = max(opts.warmup, 1)
-    calib = benchmark_orca((batch,), steps=1, device=device, threads=None, warmup=warm)[0]
+    run = functools.partial(benchmark_orca, (batch,), device=device, threads=None, warmup=warm,
+                            compile=compile)
+    calib = run(steps=1)[0]
     per_step_s = batch * ORCA_BENCH_AGENTS / calib["value"]
     steps = max(1, math.ceil(opts.target_s / per_step_s))
-    rates = [benchmark_orca((batch,), steps=steps, device=device, threads=None, warmup=warm)[0]["value"]
-             for _ in range(opts.repeats)]
+    rates = [run(steps=steps)[0]["value"] for _ in range(opts.repeats)]
     median = statistics.median(rates)
     return record("orca_agent_steps_per_s", batch, median, "agent-steps/s", opts, calls=steps,
-                  repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
+                  compiled=compile, repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
                   rvo2_anchor=RVO2_AGENT_STEPS_PER_S, vs_rvo2=median / RVO2_AGENT_STEPS_PER_S)
 
 
@@ -189,8 +193,10 @@ def run_sim(opts: BenchOptions) -> list[dict]:
     """The ``sim`` section: ORCA and env throughput for each batch size."""
     records = []
     for batch in opts.section_batches("sim"):
-        records.append(bench_orca(batch, opts))
-        progress("sim", f"orca B={batch}: {records[-1]['value']:.3g} agent-steps/s")
+        for compile in (False, True) if opts.orca_compile else (False,):
+            records.append(bench_orca(batch, opts, compile))
+            label = "orca (compiled lines)" if compile else "orca"
+            progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} agent-steps/s")
         for autoreset, label in ((False, "env.step"), (True, "env.step_and_maybe_reset")):
             records.append(bench_env_step(batch, opts, autoreset=autoreset))
             progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} env-steps/s")
@@ -541,9 +547,12 @@ RUNNERS = {"sim": run_sim, "lookahead": run_lookahead, "train": run_train, "eval
 
 def add_serial_ratios(records: list[dict]) -> None:
     """Set ``vs_b1`` = value / (value of the B = 1 record with the same name, precision and device)."""
-    serial = {(r["name"], r["precision"], r["device"]): r["value"] for r in records if r["batch"] == 1}
+    def key(r: dict) -> tuple:
+        return r["name"], r["precision"], r["device"], r.get("compiled", False)
+
+    serial = {key(r): r["value"] for r in records if r["batch"] == 1}
     for r in records:
-        base = serial.get((r["name"], r["precision"], r["device"]))
+        base = serial.get(key(r))
         if base:
             r["vs_b1"] = r["value"] / base
 
@@ -551,7 +560,8 @@ def add_serial_ratios(records: list[dict]) -> None:
 def _note(rec: dict) -> str:
     """The table's free-text column for the extras worth reading at a glance."""
     if "vs_rvo2" in rec:
-        return f"RVO2 {rec['rvo2_anchor']:.1e}/s: ×{rec['vs_rvo2']:.2f}"
+        lines = ", compiled lines" if rec.get("compiled") else ""
+        return f"RVO2 {rec['rvo2_anchor']:.1e}/s: ×{rec['vs_rvo2']:.2f}{lines}"
     if "roof_fraction" in rec:
         return f"{rec['roof_fraction']:.0%} of mm roof; {rec['network_gflops']:.3g} inside the network"
     if "network_share" in rec:
@@ -622,6 +632,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replay transitions while timing updates (default 100000 = capacity; quick 2000)")
     p.add_argument("--eval-envs", type=_int_list, metavar="B,...",
                    help="evaluation envs (default 1,100; quick 2)")
+    p.add_argument("--orca-compile", action="store_true",
+                   help="sim: also time ORCA with orca_velocities(compile=True) (~20 s to compile per B)")
     p.add_argument("--eval-rounds", type=int, default=1, help="test episodes per eval env (default 1)")
     p.add_argument("--eval-weights", metavar="PATH",
                    help="value-network checkpoint for eval (ours or the authors'); default random init")
@@ -669,6 +681,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         eval_envs=args.eval_envs or ((2,) if q else (1, 100)),
         eval_rounds=args.eval_rounds,
         eval_weights=args.eval_weights,
+        orca_compile=args.orca_compile,
     )
 
 

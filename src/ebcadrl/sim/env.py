@@ -34,6 +34,7 @@ class OrcaConfig:
     time_horizon: float = 5.0
     safety_space: float = 0.0
     static_responsibility: str = "full"
+    compile: bool = False  # torch.compile the neighbour/line stage: same bits, ~1.35x on CPU, ~20 s to build
 
 
 @dataclass
@@ -103,6 +104,7 @@ def orca_step(
         static=static,
         present=present,
         static_responsibility=cfg.static_responsibility,
+        compile=cfg.compile,
     )
 
 

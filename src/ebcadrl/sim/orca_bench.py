@@ -58,7 +58,7 @@ def default_scene(batch: int, *, num_moving: int = 24, num_static: int = 3, widt
 
 def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str = "cpu", *,
                    threads: int | None = 1, warmup: int = 3, repeats: int = 1,
-                   time_step: float = 0.25) -> list[dict]:
+                   time_step: float = 0.25, compile: bool = False) -> list[dict]:
     """Agent-steps per second of a crowd step (preferred velocity + ``orca_velocities`` + integration).
 
     One agent-step is one entity (moving or static, 27 per environment) advanced by one ``time_step``.
@@ -66,7 +66,8 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
     static discs with full responsibility. Each batch size runs ``warmup`` steps, then ``repeats`` timed
     windows of ``steps`` steps each on the evolving crowd; the fastest window is reported (the least
     disturbed by other processes). ``threads`` sets ``torch.set_num_threads`` for the run (and restores it);
-    None leaves it alone. Returns one record per batch size.
+    None leaves it alone. ``compile`` passes ``compile=True`` to ``orca_velocities`` (the warm-up
+    includes the compilation). Returns one record per batch size.
     """
     records = []
     old_threads = torch.get_num_threads()
@@ -83,7 +84,7 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
                 pv = preferred_velocity(p, scene["goal"], scene["v_pref"], time_step)
                 v = orca_velocities(p, v, pv, scene["radius"], scene["v_pref"], time_step=time_step,
                                     neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0,
-                                    static=scene["static"])
+                                    static=scene["static"], compile=compile)
                 return p + v * time_step, v
 
             for _ in range(warmup):
@@ -99,7 +100,7 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
                     torch.cuda.synchronize(p.device)
                 best = min(best, time.perf_counter() - t0)
             records.append({"name": "orca_agent_steps_per_s", "batch": B, "value": B * n * steps / best,
-                            "unit": "agent-steps/s", "device": str(device)})
+                            "unit": "agent-steps/s", "device": str(device), "compiled": compile})
     finally:
         if threads is not None:
             torch.set_num_threads(old_threads)
