@@ -14,6 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import EGreedyModule
 
 from ebcadrl.models import SARL, load_release_checkpoint, robot_centric_features
+from ebcadrl.models.frozen import FrozenValueNetwork
 from ebcadrl.policy.actions import holonomic_actions
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
@@ -243,6 +244,31 @@ def test_bfloat16_close_to_float32(recorded, recorded_lookahead):
     regret = f32.amax(-1) - f32.gather(-1, choice[:, None])[:, 0]
     assert regret.max() <= 0.01
     assert (choice == f32.argmax(-1)).float().mean() >= 0.25
+
+
+# bfloat16 compiles a second graph (about a minute on a quiet core): opt-in.
+@pytest.mark.parametrize("precision", ["float32", pytest.param("bfloat16", marks=pytest.mark.slow)])
+def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_lookahead, precision):
+    """``policy.compile`` (``FrozenValueNetwork``: torch.compile with frozen weights) on the recorded
+    states: float32 keeps the eager tolerances (values to VALUE_TOL, the recorded actions), bfloat16
+    the bounds of ``test_bfloat16_close_to_float32`` (weights cast once instead of per call)."""
+    frozen = FrozenValueNetwork(recorded["net"], precision)
+    policy = make_policy(frozen)
+    with torch.no_grad():
+        _, next_value, value = policy.candidate_values(recorded["obs"])
+    assert next_value.dtype == torch.float32
+    error = (next_value - recorded_lookahead["next_value"]).abs()
+    f32 = recorded_lookahead["value"]
+    choice = value.argmax(-1)
+    if precision == "float32":
+        assert error.max() <= VALUE_TOL
+        assert (choice == f32.argmax(-1)).float().mean() >= 0.95
+    else:
+        assert error.mean() <= 5e-3 and error.max() <= 0.1, (error.mean(), error.max())
+        regret = f32.amax(-1) - f32.gather(-1, choice[:, None])[:, 0]
+        assert regret.max() <= 0.01
+    with pytest.raises(RuntimeError, match="inference"):
+        frozen(torch.zeros(1, 1, 17), torch.ones(1, 1, dtype=torch.bool))
 
 
 # ------------------------------------------------------------------------------ random states

@@ -169,6 +169,11 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
     test_a = json.loads((full / "eval" / "test" / "metrics.json").read_text())
     test_b = json.loads((broken / "eval" / "test" / "metrics.json").read_text())
     assert test_a == test_b
+    # resuming a finished run (a relaunched sweep) keeps its test instead of playing it again
+    stamp = (full / "eval" / "test" / "metrics.json").stat().st_mtime_ns
+    out = finish(cli(*args, f"hydra.run.dir={full}", "resume=true"))
+    assert (full / "eval" / "test" / "metrics.json").stat().st_mtime_ns == stamp
+    assert f"SR {test_a['SR']:.3f}" in out
 
 
 def test_two_workers_train_end_to_end(tmp_path):

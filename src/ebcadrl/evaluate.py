@@ -50,6 +50,7 @@ from torch import nn
 
 from ebcadrl.config import Config, register_configs, to_objects, validate_config
 from ebcadrl.metrics import EpisodeRecord, write_episodes_csv
+from ebcadrl.models.frozen import FrozenValueNetwork
 from ebcadrl.models.release import load_value_network_weights
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.report import EVAL_PRINT_METRICS, format_value
@@ -248,11 +249,13 @@ class PolicySource:
         return make_lookahead(self.cfg, self.value_network(env.device), env)
 
     def value_network(self, device: torch.device) -> nn.Module:
-        """The value network with this source's weights, in eval mode."""
+        """The value network with this source's weights, in eval mode; with ``policy.compile`` a
+        compiled copy with frozen weights in ``policy.precision``."""
         net = make_value_network(self.cfg, device)
         if self.state is not None:
             load_value_network_weights(net, self.state)
-        return net.eval()
+        net.eval()
+        return FrozenValueNetwork(net, self.cfg.policy.precision) if self.cfg.policy.compile else net
 
     def describe(self) -> str:
         """One line naming the source, for logs."""

@@ -47,11 +47,14 @@ class PolicyConfig:
     precision: ``float32`` or ``bfloat16`` (autocast of the value network while acting).
     bootstrap_terminal: add γ̄·V(s') also for candidates that end the episode (the paper and the
     authors' release do); ``false`` scores successes and collisions by their reward alone.
+    compile: evaluation only: act with a compiled copy of the value network whose weights are frozen
+    in ``precision`` (``models.frozen.FrozenValueNetwork``); training refuses it (it updates them).
     """
 
     human_model: str = "oracle"
     precision: str = "float32"
     bootstrap_terminal: bool = True
+    compile: bool = False
 
 
 def validate_policy(cfg: PolicyConfig, prefix: str = "policy") -> None:

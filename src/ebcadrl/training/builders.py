@@ -15,6 +15,7 @@ from torchrl.modules import EGreedyModule
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config, validate_config
 from ebcadrl.models.factory import build_value_network
+from ebcadrl.models.frozen import FrozenValueNetwork
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
@@ -94,7 +95,9 @@ def make_value_network(cfg: Config, device: torch.device) -> nn.Module:
 
 
 def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> OneStepLookahead:
-    """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward."""
+    """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward. A
+    ``FrozenValueNetwork`` carries its own precision (no autocast around it)."""
+    frozen = isinstance(value_network, FrozenValueNetwork)
     return OneStepLookahead(
         value_network,
         env.reward_fn,
@@ -102,7 +105,7 @@ def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> O
         time_step=cfg.env.time_step,
         discount=discount_of(cfg),
         human_model=cfg.policy.human_model,
-        precision=cfg.policy.precision,
+        precision="float32" if frozen else cfg.policy.precision,
         bootstrap_terminal=cfg.policy.bootstrap_terminal,
     ).to(env.device)
 

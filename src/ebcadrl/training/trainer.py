@@ -30,7 +30,13 @@ from ebcadrl.metrics import EpisodeTracker, summarize, write_episodes_csv
 from ebcadrl.objectives.v_learning import VLearningLoss
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.env import CrowdNavEnv
-from ebcadrl.training.checkpoint import load_checkpoint, rng_state, save_atomic, set_rng_state
+from ebcadrl.training.checkpoint import (
+    load_checkpoint,
+    rng_state,
+    save_atomic,
+    set_rng_state,
+    write_text_atomic,
+)
 from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
 from ebcadrl.training.loggers import log_scalars
@@ -241,9 +247,9 @@ class Trainer:
             progress=t.progress,
             desc="test",
         )
-        out = self.run_dir / "eval" / "test"
-        write_episodes_csv(records, out / "episodes.csv")
-        (out / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+        write_episodes_csv(records, self.test_metrics_path.parent / "episodes.csv")
+        # written last and atomically: a metrics.json is always a finished test (see ``run``)
+        write_text_atomic(json.dumps(summary, indent=2, allow_nan=True), self.test_metrics_path)
         log_scalars(self.logger, {f"test/{k}": v for k, v in summary.items()}, step=self.counters.episodes)
         return summary
 
@@ -363,7 +369,17 @@ class Trainer:
             self.save()
         if self.counters.episodes < self.cfg.algo.episodes:
             self.reinforcement()
+        elif self.cfg.resume and self.test_metrics_path.is_file():
+            # a finished run resumed (a relaunched sweep, a requeued job): its test is already done
+            summary = json.loads(self.test_metrics_path.read_text())
+            if summary.get("episodes") == self.cfg.trainer.test_episodes:
+                return summary
         return self.test()
+
+    @property
+    def test_metrics_path(self) -> Path:
+        """``eval/test/metrics.json`` of the run dir (the test summary)."""
+        return self.run_dir / "eval" / "test" / "metrics.json"
 
     @staticmethod
     def _truncate_csv(path: Path, last_episode: int) -> None:
