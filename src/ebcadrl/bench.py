@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import itertools
 import json
 import math
 import signal
@@ -38,6 +39,7 @@ import torch
 
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config
+from ebcadrl.models.frozen import FrozenValueNetwork
 from ebcadrl.models.sarl import SARL
 from ebcadrl.sim.orca_bench import benchmark_orca
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
@@ -69,7 +71,7 @@ class BenchOptions:
     eval_envs: tuple[int, ...]
     eval_rounds: int  # episodes per env row in eval
     eval_weights: str | None
-    orca_compile: bool = False  # also time ORCA with its compiled neighbour/line stage
+    compile: bool = False  # also time the compiled variants (ORCA's line stage, the frozen network)
 
     def section_batches(self, section: str) -> tuple[int, ...]:
         """Batch sizes of ``section``: ``--batches`` or the section's (quick) default."""
@@ -193,7 +195,7 @@ def run_sim(opts: BenchOptions) -> list[dict]:
     """The ``sim`` section: ORCA and env throughput for each batch size."""
     records = []
     for batch in opts.section_batches("sim"):
-        for compile in (False, True) if opts.orca_compile else (False,):
+        for compile in (False, True) if opts.compile else (False,):
             records.append(bench_orca(batch, opts, compile))
             label = "orca (compiled lines)" if compile else "orca"
             progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} agent-steps/s")
@@ -291,23 +293,25 @@ class ForwardTimer:
             handle.remove()
 
 
-def bench_lookahead(batch: int, precision: str, opts: BenchOptions) -> list[dict]:
+def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bool = False) -> list[dict]:
     """Decisions/s of ``OneStepLookahead`` (one decision: one env's action chosen among the 81) with
     the paper-size EB-CADRL network on ``batch`` default scenes; the network's FLOP rate over the whole
     decision (network FLOPs per decision × decisions/s) and inside its own forward calls; the share of
     the decision time spent in the network (the rest: candidate moves, reward scoring, features); and
-    the ``torch.mm`` roof of the network's layer shapes in ``precision``."""
+    the ``torch.mm`` roof of the network's layer shapes in ``precision``. ``compiled``: act with the
+    frozen compiled copy of ``policy.compile`` (``FrozenValueNetwork``) instead of eager autocast."""
     cfg = Config()
     cfg.policy.precision = precision
     env = make_env(cfg, split="train", num_envs=batch, device=opts.device)
     net = make_value_network(cfg, opts.device).eval()
     if not isinstance(net, SARL):
         raise TypeError(f"the lookahead bench expects the SARL/EB-CADRL network, got {type(net).__name__}")
-    lookahead = make_lookahead(cfg, net, env)
+    acting = FrozenValueNetwork(net, precision) if compiled else net
+    lookahead = make_lookahead(cfg, acting, env)
     td = env.reset()
     actions, entities = env.actions.shape[0], env.num_entities
 
-    timer, wall = ForwardTimer(net, opts.device), [0.0]
+    timer, wall = ForwardTimer(acting, opts.device), [0.0]
 
     def decide() -> None:
         t0 = time.perf_counter()
@@ -329,7 +333,7 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions) -> list[dict
     per_decision = total_flops / batch
     achieved = per_decision * decisions_per_s / 1e9
     roof = matmul_roof(sarl_layer_shapes(net, states, entities), getattr(torch, precision), opts)
-    shape = {"actions": actions, "entities": entities}
+    shape = {"actions": actions, "entities": entities, "compiled": compiled}
     return [
         record("lookahead_decisions_per_s", batch, decisions_per_s, "decisions/s", opts, precision,
                **shape, **info, network_share=timer.seconds / wall[0]),
@@ -342,12 +346,14 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions) -> list[dict
 
 
 def run_lookahead(opts: BenchOptions) -> list[dict]:
-    """The ``lookahead`` section: each batch size in float32 and bfloat16 autocast."""
+    """The ``lookahead`` section: each batch size in float32 and bfloat16 autocast (and, with
+    ``--compile``, with the frozen compiled network in each precision)."""
     records = []
-    for precision in PRECISIONS:
+    for precision, compiled in itertools.product(PRECISIONS, (False, True) if opts.compile else (False,)):
         for batch in opts.section_batches("lookahead"):
-            recs = bench_lookahead(batch, precision, opts)
-            progress("lookahead", f"{precision} B={batch}: {recs[0]['value']:.3g} decisions/s, "
+            recs = bench_lookahead(batch, precision, opts, compiled)
+            label = f"{precision}{' compiled' if compiled else ''}"
+            progress("lookahead", f"{label} B={batch}: {recs[0]['value']:.3g} decisions/s, "
                      f"{recs[1]['value']:.3g} GFLOP/s (mm roof {recs[2]['value']:.3g})")
             records += recs
     return records
@@ -559,6 +565,12 @@ def add_serial_ratios(records: list[dict]) -> None:
 
 def _note(rec: dict) -> str:
     """The table's free-text column for the extras worth reading at a glance."""
+    if rec["name"].startswith(("lookahead", "matmul")) and rec.get("compiled"):
+        return "compiled, frozen weights; " + _plain_note(rec)
+    return _plain_note(rec)
+
+
+def _plain_note(rec: dict) -> str:
     if "vs_rvo2" in rec:
         lines = ", compiled lines" if rec.get("compiled") else ""
         return f"RVO2 {rec['rvo2_anchor']:.1e}/s: ×{rec['vs_rvo2']:.2f}{lines}"
@@ -632,8 +644,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replay transitions while timing updates (default 100000 = capacity; quick 2000)")
     p.add_argument("--eval-envs", type=_int_list, metavar="B,...",
                    help="evaluation envs (default 1,100; quick 2)")
-    p.add_argument("--orca-compile", action="store_true",
-                   help="sim: also time ORCA with orca_velocities(compile=True) (~20 s to compile per B)")
+    p.add_argument("--compile", action="store_true",
+                   help="also time the compiled variants: sim, ORCA with orca_velocities(compile=True); "
+                        "lookahead, the frozen compiled network of policy.compile (a minute or more to "
+                        "compile per batch size and precision)")
     p.add_argument("--eval-rounds", type=int, default=1, help="test episodes per eval env (default 1)")
     p.add_argument("--eval-weights", metavar="PATH",
                    help="value-network checkpoint for eval (ours or the authors'); default random init")
@@ -681,7 +695,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         eval_envs=args.eval_envs or ((2,) if q else (1, 100)),
         eval_rounds=args.eval_rounds,
         eval_weights=args.eval_weights,
-        orca_compile=args.orca_compile,
+        compile=args.compile,
     )
 
 
