@@ -12,6 +12,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from ebcadrl.config import MAX_DIRNAME, short_dirname
 from ebcadrl.train import CONF_DIR
 from test_train import REPO, read_wandb_records
 
@@ -99,3 +100,13 @@ def test_optuna_sweeper_maximises_validation_ws(tmp_path):
         best.append(max(float(row["WS"]) for row in csv.DictReader((run / "metrics" / "val.csv").open())))
     results = OmegaConf.load(sweep / "optimization_results.yaml")
     assert results.best_value == pytest.approx(max(best))
+
+
+def test_short_dirname_keeps_short_names_and_cuts_long_ones_distinctly():
+    short = "+experiment=eb_cadrl,seed=0"
+    assert short_dirname(short) == short
+    a = "reward.collision.adult=-1.1767797441090129," * 5
+    b = a[:-2] + "8,"  # differs only after the cut: the hash tells them apart
+    cut_a, cut_b = short_dirname(a), short_dirname(b)
+    assert len(cut_a) == len(cut_b) == MAX_DIRNAME and cut_a != cut_b
+    assert cut_a.startswith(a[: MAX_DIRNAME - 9])
