@@ -105,7 +105,7 @@ def test_optuna_sweeper_maximises_validation_ws(tmp_path):
 def test_short_dirname_keeps_short_names_and_cuts_long_ones_distinctly():
     short = "+experiment=eb_cadrl,seed=0"
     assert short_dirname(short) == short
-    a = "reward.collision.adult=-1.1767797441090129," * 5
+    a = "reward.collision.adult=-1.1767797441090129," * 8
     b = a[:-2] + "8,"  # differs only after the cut: the hash tells them apart
     cut_a, cut_b = short_dirname(a), short_dirname(b)
     assert len(cut_a) == len(cut_b) == MAX_DIRNAME and cut_a != cut_b

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import struct
@@ -19,6 +20,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigKeyError, ValidationError
 
 from ebcadrl.config import register_configs, to_objects, validate_config
+from ebcadrl.evaluate import main as evaluate_main
 from ebcadrl.train import CONF_DIR, run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -112,6 +114,7 @@ def test_cli_smoke_run_and_printed_config(tmp_path):
         (["model.name=transformer"], ValueError, "model.name"),
         (["algo.labels=later"], ValueError, "algo.labels"),
         (["policy.human_model=psychic"], ValueError, "policy.human_model"),
+        (["trainer.test_checkpoint=first"], ValueError, "trainer.test_checkpoint"),
     ],
 )
 def test_bad_configuration_names_the_key(overrides, error, match):
@@ -121,6 +124,19 @@ def test_bad_configuration_names_the_key(overrides, error, match):
     assert match in text
     if error is ConfigCompositionException:
         assert isinstance(info.value.__cause__, (ConfigKeyError, ValidationError))
+
+
+@pytest.mark.parametrize("which", ["best", "last"])
+def test_final_test_plays_the_chosen_checkpoint(tmp_path, which):
+    """``trainer.test_checkpoint``: the trainer's test equals ``ebcadrl.evaluate`` of that checkpoint."""
+    overrides = ["+experiment=smoke", *FAST, f"trainer.test_checkpoint={which}"]
+    summary, _ = run(compose_cfg(*overrides), tmp_path)
+    ckpt = tmp_path / "checkpoints" / f"{which}.pt"
+    result = evaluate_main([f"checkpoint={ckpt}", "split=test", "episodes=4", "progress=false",
+                            f"out={tmp_path / 'eval_again'}", *overrides])
+    for key in ("SR", "CR", "Time", "WS", "discounted_return", "env_steps"):
+        a, b = result.summary[key], summary[key]
+        assert a == b or (math.isnan(a) and math.isnan(b)), key  # Time is NaN without a success
 
 
 def test_init_from_a_checkpoint_of_another_model_fails_clearly(ebcadrl_reference):

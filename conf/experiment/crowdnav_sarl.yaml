@@ -30,3 +30,6 @@ trainer:
   val_episodes: 100
   test_episodes: 500
   checkpoint_every_episodes: 500
+  # CrowdNav tests the final model; validation WS saturates at 1.0 here (SR 1, no collision), so the
+  # best-by-WS model would stay the imitation start
+  test_checkpoint: last

@@ -74,6 +74,8 @@ class TrainerConfig:
     checkpoint_every_episodes: int = 256
     log_every_episodes: int = 64  # training metrics are summarised over windows of this many episodes
     progress: bool = True
+    # which weights the final test plays: the best by validation WS (best.pt) or the final ones
+    test_checkpoint: str = "best"  # best | last
     ws: WeightedScoreConfig = field(default_factory=WeightedScoreConfig)
 
 
@@ -164,6 +166,8 @@ def validate_config(cfg: Config) -> None:
     for key, value in {"algo.eps_start": a.eps_start, "algo.eps_end": a.eps_end}.items():
         if not 0 <= value <= 1:
             raise ValueError(f"{key} must be in [0, 1], got {value}")
+    if t.test_checkpoint not in ("best", "last"):
+        raise ValueError(f"trainer.test_checkpoint must be 'best' or 'last', got {t.test_checkpoint!r}")
     if a.labels not in ("store", "sample"):
         raise ValueError(f"algo.labels must be 'store' or 'sample', got {a.labels!r}")
     if a.loss not in ("l2", "smooth_l1"):
@@ -178,7 +182,7 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"logger.backend must be one of {LOGGER_BACKENDS}, got {cfg.logger.backend!r}")
 
 
-MAX_DIRNAME = 120  # characters of a sweep job's dir name taken from its overrides (file systems stop at 255)
+MAX_DIRNAME = 240  # characters of a sweep job's dir name from its overrides (file systems stop at 255 bytes)
 
 
 def short_dirname(name: str) -> str:

@@ -234,8 +234,9 @@ class Trainer:
         log_episode_video(self.logger, render_frames(episode), step=self.counters.episodes)
 
     def test(self) -> dict[str, float]:
-        """Evaluate the best model (or the last, if none was validated) on the test scenes."""
-        if self.best_path.is_file():
+        """Evaluate on the test scenes the best model by validation WS (``trainer.test_checkpoint=best``;
+        the last one if none was validated) or the final weights (``last``)."""
+        if self.cfg.trainer.test_checkpoint == "best" and self.best_path.is_file():
             self.value_network.load_state_dict(load_checkpoint(self.best_path, self.device)["value_network"])
         t = self.cfg.trainer
         records, summary = evaluate_policy(
