@@ -1,0 +1,6 @@
+- seed=2
+- +experiment=eb_cadrl_no_type
+- +study=entity_mini
+- logger=csv
+- trainer.progress=False
+- resume=True

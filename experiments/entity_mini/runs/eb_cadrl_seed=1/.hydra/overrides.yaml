@@ -1,0 +1,6 @@
+- seed=1
+- +experiment=eb_cadrl
+- +study=entity_mini
+- logger=csv
+- trainer.progress=False
+- resume=True

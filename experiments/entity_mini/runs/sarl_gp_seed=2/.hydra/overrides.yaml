@@ -1,0 +1,6 @@
+- seed=2
+- +experiment=sarl_gp
+- +study=entity_mini
+- logger=csv
+- trainer.progress=False
+- resume=True
