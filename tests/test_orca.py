@@ -96,9 +96,9 @@ def data_final_position(data):
     return torch.tensor(data["steps"][-1]["position"], dtype=torch.float32)
 
 
-def test_compiled_lines_give_the_same_bits(orca_reference):
-    """``compile=True`` (torch.compile of the neighbour/line stage) changes no bit: RVO2's 27-entity
-    scene for 40 free steps (per-agent parameters, static discs) and a batch with absent agents."""
+def test_compiled_step_gives_the_same_bits(orca_reference):
+    """``compile=True`` (the step through torch.compile) changes no bit: RVO2's 27-entity scene for 40
+    free steps (per-agent parameters, static discs) and a batch with absent agents."""
     data, s = _load(orca_reference, "square_crossing_24_static_3")
     dt = data["timeStep"]
     p, v = s["position"].clone(), s["velocity"].clone()
@@ -114,6 +114,29 @@ def test_compiled_lines_give_the_same_bits(orca_reference):
     kw = dict(static=static, present=present)
     eager = _orca(pos, vel, pref, radius, vmax, **kw)
     assert torch.equal(_orca(pos, vel, pref, radius, vmax, **kw, compile=True), eager)
+
+
+def test_compiled_step_gives_the_same_bits_on_a_crowd(monkeypatch):
+    """The compiled step on 40 crowded 27-entity scenes, 16 steps, equals the eager one bit for bit, through
+    every path the compiled code adds: blocks of 16 environments (the last one padded with copies), LP3 on
+    the gathered rows, its later lines solved masked for all lines (8 steps) and on the gathered (line, row)
+    pairs (8 steps, ``_PAIRS_MIN`` lowered so that every block takes that path)."""
+    monkeypatch.setattr(orca_mod, "_BLOCK_AGENTS", 16 * 27)
+    scene = default_scene(40, seed=3)
+    p = scene["position"]
+    v = torch.zeros_like(p)
+    kw = dict(time_step=0.25, neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0, static=scene["static"])
+    lp3_rows = 0
+    for step in range(16):
+        if step == 8:
+            monkeypatch.setattr(orca_mod, "_PAIRS_MIN", 1)
+        pref = preferred_velocity(p, scene["goal"], scene["v_pref"], 0.25)
+        eager = orca_velocities(p, v, pref, scene["radius"], scene["v_pref"], **kw)
+        compiled = orca_velocities(p, v, pref, scene["radius"], scene["v_pref"], **kw, compile=True)
+        assert torch.equal(compiled, eager), f"step {step}"
+        lp3_rows += int((eager.norm(dim=-1) < pref.norm(dim=-1) - 1e-3).sum())
+        p, v = p + eager * 0.25, eager
+    assert lp3_rows > 1000  # the crowd constrains many agents (a real test of the linear programs)
 
 
 def test_dense_grid_stepwise(orca_reference, mode):

@@ -26,4 +26,4 @@ orca:
   time_horizon: 5.0
   safety_space: 0.0
   static_responsibility: full
-  compile: false  # torch.compile the neighbour and line stage (same bits, ~1.35x, ~20 s to build)
+  compile: false  # torch.compile the ORCA step (same bits, ~1.9x on one thread, ~1 min to build)

@@ -71,7 +71,7 @@ class BenchOptions:
     eval_envs: tuple[int, ...]
     eval_rounds: int  # episodes per env row in eval
     eval_weights: str | None
-    compile: bool = False  # also time the compiled variants (ORCA's line stage, the frozen network)
+    compile: bool = False  # also time the compiled variants (the ORCA step, the frozen network)
 
     def section_batches(self, section: str) -> tuple[int, ...]:
         """Batch sizes of ``section``: ``--batches`` or the section's (quick) default."""
@@ -143,7 +143,7 @@ def record(name: str, batch: int, value: float, unit: str, opts: BenchOptions, p
 def bench_orca(batch: int, opts: BenchOptions, compile: bool = False) -> dict:
     """ORCA agent-steps/s (one agent-step: one of the 27 entities advanced by one 0.25 s step) of
     ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``.
-    ``compile``: with the compiled neighbour/line stage (``orca_velocities(compile=True)``)."""
+    ``compile``: with the compiled step (``orca_velocities(compile=True)``)."""
     device = str(opts.device)
     warm = max(opts.warmup, 1)
     run = functools.partial(benchmark_orca, (batch,), device=device, threads=None, warmup=warm,
@@ -197,7 +197,7 @@ def run_sim(opts: BenchOptions) -> list[dict]:
     for batch in opts.section_batches("sim"):
         for compile in (False, True) if opts.compile else (False,):
             records.append(bench_orca(batch, opts, compile))
-            label = "orca (compiled lines)" if compile else "orca"
+            label = "orca (compiled)" if compile else "orca"
             progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} agent-steps/s")
         for autoreset, label in ((False, "env.step"), (True, "env.step_and_maybe_reset")):
             records.append(bench_env_step(batch, opts, autoreset=autoreset))
@@ -572,7 +572,7 @@ def _note(rec: dict) -> str:
 
 def _plain_note(rec: dict) -> str:
     if "vs_rvo2" in rec:
-        lines = ", compiled lines" if rec.get("compiled") else ""
+        lines = ", compiled" if rec.get("compiled") else ""
         return f"RVO2 {rec['rvo2_anchor']:.1e}/s: ×{rec['vs_rvo2']:.2f}{lines}"
     if "roof_fraction" in rec:
         return f"{rec['roof_fraction']:.0%} of mm roof; {rec['network_gflops']:.3g} inside the network"

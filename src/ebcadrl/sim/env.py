@@ -34,7 +34,7 @@ class OrcaConfig:
     time_horizon: float = 5.0
     safety_space: float = 0.0
     static_responsibility: str = "full"
-    compile: bool = False  # torch.compile the neighbour/line stage: same bits, ~1.35x on CPU, ~20 s to build
+    compile: bool = False  # torch.compile the ORCA step: same bits, ~1.9x on one CPU thread, ~1 min to build
 
 
 @dataclass

@@ -23,6 +23,10 @@ Implementation notes (why the code looks the way it does):
 * On the CPU, LP1 is solved only for the rows that violate the current line (gathered), LP3 runs only on
   the rows where LP2 failed, and large batches are solved in cache-sized blocks. On other devices the same
   steps run masked over the whole batch, so the hot path never syncs with the host.
+* ``compile=True`` runs the same arithmetic through ``torch.compile`` in two fixed-shape pieces: everything
+  up to the end of LP2 (masked, one graph per block shape), and LP3's three stages on the gathered rows
+  (masked, dynamic in the number of rows). Only the row gathers between them stay eager. Inductor fuses the
+  ~1500 small ops of a step into a few loops, so the step stops being bound by memory traffic and dispatch.
 * Coincident agents with equal velocities make RVO2 divide by ``|w| = 0`` (NaN). Here ``w/|w|`` is replaced by
   ``(+1, 0)`` for the agent with the lower index and ``(-1, 0)`` for the other, so the pair is pushed apart
   along x, reciprocally, and the result stays finite. Every other case is RVO2's arithmetic.
@@ -114,18 +118,14 @@ _TL, _TR, _OK, _TP = 0, 1, 2, 3  # _TP: d·(opt - p) (projection) or 1 if opt·d
 def _lp1_extras(G: Tensor, r2: Tensor, ox: Tensor, oy: Tensor, direction_opt: bool) -> Tensor:
     """The per-line LP1 quantities X ``[n, 4, R]`` of lines ``G`` (speed disc radius² ``r2``, target opt)."""
     px, py, dx, dy = G[:, _PX], G[:, _PY], G[:, _DX], G[:, _DY]
-    X = torch.empty_like(G)
     b = px * dx + py * dy
     disc = (b * b + r2) - (px * px + py * py)
-    torch.ge(disc, 0.0, out=X[:, _OK])
+    ok = _ge(disc, 0.0)
     sq = _sqrt(disc.clamp_min_(0.0))
-    torch.add(b, sq, out=X[:, _TL]).neg_()  # -b - sqrt(disc), same rounding
-    torch.sub(sq, b, out=X[:, _TR])
-    if direction_opt:
-        torch.gt(ox * dx + oy * dy, 0.0, out=X[:, _TP])
-    else:
-        torch.add(dx * (ox - px), dy * (oy - py), out=X[:, _TP])
-    return X
+    t_left = (b + sq).neg_()  # -b - sqrt(disc), same rounding
+    t_right = sq - b
+    target = _gt(ox * dx + oy * dy, 0.0) if direction_opt else dx * (ox - px) + dy * (oy - py)
+    return torch.stack((t_left, t_right, ok, target), 1)
 
 
 def _bounds(gi: Tensor, xi: Tensor, gj: Tensor, keep: Tensor | None = None):
@@ -220,27 +220,25 @@ def _projected(gi: Tensor, gq: Tensor, keep: Tensor) -> Tensor:
     pxi, pyi, dxi, dyi = gi[_PX], gi[_PY], gi[_DX], gi[_DY]
     pxq, pyq, dxq, dyq = gq[:, _PX], gq[:, _PY], gq[:, _DX], gq[:, _DY]
     det_iq = dxi * dyq - dyi * dxq  # det(d_i, d_q)
-    shape = det_iq.shape
-    P = torch.empty(shape[0], 4, *shape[1:], dtype=torch.float32, device=gi.device)
     par = _le(det_iq.abs(), _EPS)
     not_par = 1.0 - par
     same = _gt(dxi * dxq + dyi * dyq, 0.0)
     keep = (1.0 - par * same).mul_(keep)
     t = (dxq * (pyi - pyq) - dyq * (pxi - pxq)) / torch.addcmul(par, det_iq, not_par)
-    torch.addcmul((pxi + t * dxi).mul_(not_par), (pxi + pxq) * 0.5, par, out=P[:, _PX])
-    torch.addcmul((pyi + t * dyi).mul_(not_par), (pyi + pyq) * 0.5, par, out=P[:, _PY])
+    px = torch.addcmul((pxi + t * dxi).mul_(not_par), (pxi + pxq) * 0.5, par)
+    py = torch.addcmul((pyi + t * dyi).mul_(not_par), (pyi + pyq) * 0.5, par)
     ex = dxq - dxi
     ey = dyq - dyi
     n2 = ex * ex + ey * ey
     inv = _sqrt(n2 + _eq(n2, 0.0)).reciprocal_()  # |d_q - d_i| = 0 only for same-direction pairs (dropped)
-    torch.mul(ex * inv, keep, out=P[:, _DX])
-    torch.mul(ey * inv, keep, out=P[:, _DY])
-    return P
+    return torch.stack((px, py, (ex * inv).mul_(keep), (ey * inv).mul_(keep)), 1)
 
 
-def _inner_lp2(P: Tensor, gi: Tensor, radius: Tensor, lazy_ok: bool):
-    """LP3's inner LP2 of line ``gi`` ``[4, R]`` over its projected lines ``P`` ``[Q, 4, R]``: maximise along
-    ``perpL(d_i)`` within the speed disc. Returns ``(result [2, R], ok [R])``."""
+def _line_lp(gi: Tensor, gq: Tensor, keep: Tensor, radius: Tensor, lazy_ok: bool = False):
+    """LP3's solve on line(s) ``gi`` ``[4, R]``: LP2 over its bisectors with the earlier lines ``gq``
+    ``[Q, 4, R]`` (pairs with ``keep`` ``[Q, R]`` = 0 left out), maximising along ``perpL(d_i)`` within the
+    speed disc of ``radius`` ``[R]``. Returns ``(result [2, R], ok [R])``."""
+    P = _projected(gi, gq, keep)
     ox, oy = -gi[_DY], gi[_DX]
     X = _lp1_extras(P, radius * radius, ox, oy, True)
     lazy = lazy_ok and P.shape[2] * P.shape[0] ** 2 >= _LAZY_MIN
@@ -248,9 +246,54 @@ def _inner_lp2(P: Tensor, gi: Tensor, radius: Tensor, lazy_ok: bool):
     return res, ok
 
 
-def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, lazy_ok: bool) -> Tensor:
+def _lp3_first(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, Q: int, lazy: bool):
+    """LP3's first pass (see ``_lp3``): the failing line ``begin`` of every row, projected against the lines
+    ``q < min(begin, Q)``. Returns ``(res [2, S], distance [S], later [K, S], more [S])``: the result after
+    that line, its distance, the 0/1 mask of the later used lines, and whether a later one is violated by
+    more than the distance. ``lazy`` as in ``_line_lp``."""
+    K, _, S = G.shape
+    lines = torch.arange(K, device=G.device, dtype=torch.float32)
+    failed = _lt(begin, float(K))  # without gathering rows, LP2's successes come along (begin = K)
+    b_idx = begin.clamp_max(K - 1).to(torch.long)
+    gb = torch.gather(G, 0, b_idx.view(1, 1, S).expand(1, 4, S))[0]
+    keep = _lt(lines[:Q].view(Q, 1), begin, (Q, S)).mul_(valid[:Q])
+    inner, ok = _line_lp(gb, G[:Q], keep, radius, lazy)
+    res = _pick(ok.mul_(failed), inner, res)  # a failed inner LP2 keeps the saved result
+    e = gb[_PX : _PY + 1] - res
+    distance = gb[_DX] * e[1] - gb[_DY] * e[0]
+    later = _gt(lines.view(K, 1), begin, (K, S)).mul_(valid)
+    e = G[:, _PX : _PY + 1] - res
+    more = _gt(G[:, _DX] * e[:, 1] - G[:, _DY] * e[:, 0], distance).mul_(later).amax(0)
+    return res, distance, later, more
+
+
+def _lp3_later(G: Tensor, later: Tensor, res: Tensor, distance: Tensor, inner: Tensor, ok: Tensor) -> Tensor:
+    """LP3's sequential pass over the later lines of T rows (see ``_lp3``): lines ``G`` ``[K, 4, T]``, mask
+    ``later`` ``[K, T]``, running ``res`` ``[2, T]`` and ``distance`` ``[T]``, the solves on every line
+    ``inner`` ``[2, K, T]`` / ``ok`` ``[K, T]``. Returns the final result ``[2, T]``."""
+    for i in range(1, G.shape[0]):
+        gl = G[i]
+        e = gl[_PX : _PY + 1] - res
+        cond = _gt(gl[_DX] * e[1] - gl[_DY] * e[0], distance).mul_(later[i])
+        upd = cond * ok[i]
+        res = _pick(upd, inner[:, i], res)
+        e = gl[_PX : _PY + 1] - res
+        distance = _pick(cond, gl[_DX] * e[1] - gl[_DY] * e[0], distance)
+    return res
+
+
+@functools.cache
+def _compiled_lp3():
+    """``(_lp3_first, _line_lp, _lp3_later)`` through ``torch.compile``, masked and dynamic in the number of
+    rows (the number of lines is an unrolled loop count: callers always project against ``K - 1``)."""
+    return tuple(torch.compile(f, dynamic=True) for f in (_lp3_first, _line_lp, _lp3_later))
+
+
+def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, lazy_ok: bool,
+         compiled: bool = False) -> Tensor:
     """linearProgram3 for S rows: lines ``G`` ``[K, 4, S]`` (``valid`` ``[K, S]``), LP2's partial result
     ``res`` ``[2, S]``, its failing line ``begin`` ``[S]`` (float) and the speed limit ``radius`` ``[S]``.
+    ``lazy_ok`` gathers rows (CPU); ``compiled`` runs the three stages of ``_compiled_lp3``.
 
     LP3 always visits the failing line first (LP2's partial result violates it); that inner LP2 is solved for
     all rows at once. A later line is visited only while it is violated by more than the current distance,
@@ -261,22 +304,16 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
     K, _, S = G.shape
     dev = G.device
     lines = torch.arange(K, device=dev, dtype=torch.float32)
-    # pass 1: the failing line
-    failed = _lt(begin, float(K))  # without gathering rows, LP2's successes come along (begin = K)
-    b_idx = begin.clamp_max(K - 1).to(torch.long)
-    gb = torch.gather(G, 0, b_idx.view(1, 1, S).expand(1, 4, S))[0]
-    # line b is projected against the lines q < b; on the CPU the trailing slots that no row uses (direction
-    # 0: never violated, and no later line they could constrain) are left out
-    Q = max(1, min(K - 1, int(begin.max()))) if lazy_ok else K - 1
-    keep = _lt(lines[:Q].view(Q, 1), begin, (Q, S)).mul_(valid[:Q])
-    inner, ok = _inner_lp2(_projected(gb, G[:Q], keep), gb, radius, lazy_ok)
-    res = _pick(ok.mul_(failed), inner, res)  # a failed inner LP2 keeps the saved result
-    e = gb[_PX : _PY + 1] - res
-    distance = gb[_DX] * e[1] - gb[_DY] * e[0]
+    if compiled:
+        first, line_lp, later_pass = _compiled_lp3()
+        lazy = False
+    else:
+        first, line_lp, later_pass, lazy = _lp3_first, _line_lp, _lp3_later, lazy_ok
+    # line b is projected against the lines q < b; eager on the CPU, the trailing slots that no row uses
+    # (direction 0: never violated, and no later line they could constrain) are left out
+    Q = max(1, min(K - 1, int(begin.max()))) if lazy else K - 1
+    res, distance, later, more = first(G, valid, res, begin, radius, Q, lazy)
     # pass 2: the rows with a later line violated by more than `distance`
-    later = _gt(lines.view(K, 1), begin, (K, S)).mul_(valid)
-    e = G[:, _PX : _PY + 1] - res
-    more = _gt(G[:, _DX] * e[:, 1] - G[:, _DY] * e[:, 0], distance).mul_(later).amax(0)
     if lazy_ok:
         idx = more.nonzero().squeeze(1)
         T = idx.numel()
@@ -296,28 +333,19 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
         pi = pairs.div(T, rounding_mode="floor")
         pt = pairs - pi * T
         gip = gi.reshape(4, K * T).index_select(1, pairs)
-        Q = int(pi.max())  # line i is projected against q < i (pairs has i >= 1), as above
+        Q = int(pi.max()) if lazy else K - 1  # line i is projected against q < i (pairs has i >= 1)
         pif = pi.to(torch.float32)
         keep2 = _lt(lines[:Q].view(Q, 1), pif, (Q, pairs.numel())).mul_(valid2[:Q].index_select(1, pt))
-        P = _projected(gip, G2[:Q].index_select(2, pt), keep2)
-        inner_p, ok_p = _inner_lp2(P, gip, rad2.index_select(0, pt), lazy_ok)
+        inner_p, ok_p = line_lp(gip, G2[:Q].index_select(2, pt), keep2, rad2.index_select(0, pt), lazy)
         inner = torch.zeros(2, K * T, dtype=torch.float32, device=dev).index_copy_(1, pairs, inner_p)
         ok = torch.zeros(K * T, dtype=torch.float32, device=dev).index_copy_(0, pairs, ok_p)
     else:
         q = lines[: K - 1].view(K - 1, 1, 1)
         keep2 = _lt(q, lines.view(1, K, 1), (K - 1, K, 1)) * valid2[: K - 1].unsqueeze(1)
         keep2 = keep2 * later2.unsqueeze(0)
-        P = _projected(gi, G2[: K - 1].unsqueeze(2), keep2).view(K - 1, 4, K * T)
-        inner, ok = _inner_lp2(P, gi.reshape(4, K * T), rad2.repeat(K), lazy_ok)
-    inner, ok = inner.view(2, K, T), ok.view(K, T)
-    for i in range(1, K):
-        gl = G2[i]
-        e = gl[_PX : _PY + 1] - res2
-        cond = _gt(gl[_DX] * e[1] - gl[_DY] * e[0], dist2).mul_(later2[i])
-        upd = cond * ok[i]
-        res2 = _pick(upd, inner[:, i], res2)
-        e = gl[_PX : _PY + 1] - res2
-        dist2 = _pick(cond, gl[_DX] * e[1] - gl[_DY] * e[0], dist2)
+        gq = G2[: K - 1].unsqueeze(2).expand(K - 1, 4, K, T).reshape(K - 1, 4, K * T)
+        inner, ok = line_lp(gi.reshape(4, K * T), gq, keep2.view(K - 1, K * T), rad2.repeat(K), lazy)
+    res2 = later_pass(G2, later2, res2, dist2, inner.view(2, K, T), ok.view(K, T))
     if lazy_ok:
         return res.index_copy_(1, idx, res2)
     return res2
@@ -329,15 +357,16 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
 
 @functools.lru_cache(maxsize=16)
 def _constants(N: int, M: int, device: torch.device):
-    """Index tensors for the [N, M] layout: self-exclusion mask, neighbour slot weights, agent ids."""
+    """Index tensors for the [N, M] layout: self-exclusion mask, local indices j [N, 1], environment and
+    agent ids of the flattened rows."""
     diag = torch.zeros(N, N, 1, dtype=torch.float32, device=device)
     ar = torch.arange(N, device=device)
     diag[ar, ar, 0] = float("inf")
-    j_rev = (N - torch.arange(N, dtype=torch.float32, device=device)).view(N, 1)  # N - j
+    j_idx = torch.arange(N, dtype=torch.float32, device=device).view(N, 1)  # local agent index j
     a = torch.arange(N * M, device=device)
     env = a % M  # environment of each agent in the flattened [N*M] layout
     agent = (a // M).to(torch.float32)  # local agent index
-    return diag, j_rev, env, agent
+    return diag, j_idx, env, agent
 
 
 def _to_nm(t: Tensor, M: int, N: int) -> Tensor:
@@ -396,9 +425,10 @@ def orca_velocities(
     0) and a moving neighbour gives them the full ORCA correction (``p = v + u``) with
     ``static_responsibility="full"`` or RVO2's zero-speed-agent half (``v + u/2``) with ``"half"``.
     ``present`` ``[..., N]`` bool: absent agents are nobody's neighbour and get velocity 0.
-    ``compile``: build the neighbours and ORCA lines (fixed shapes, about 40% of the step) with
-    ``torch.compile``; the same bits, about 1.35x faster on the CPU, after a compilation of ~20 s per
-    block shape (a few per process). The linear programs stay eager (their shapes follow the data).
+    ``compile``: run the step through ``torch.compile`` (see the module notes): the same bits, about 1.9x
+    the agent-steps/s on one CPU thread at B = 256 and ~2x more with two (Inductor's loops use OpenMP),
+    after a compilation of about a minute per process the first time (Inductor's disk cache makes later
+    processes start in seconds) and ~20 s per new block shape.
 
     Returns the new velocity, float32 ``[..., N, 2]``. Integrate with ``p + v * time_step``.
     """
@@ -446,44 +476,76 @@ def orca_velocities(
             None if static is None else static.reshape(M, N),
             None if present is None else present.reshape(M, N)]
     # Environments are independent; on the CPU they are solved in blocks that stay cache-resident.
-    step = max(1, _BLOCK_AGENTS // N) if device.type in _HOST_DEVICES else M
-    lines = _compiled_lines() if compile else _orca_lines
+    # environments per block: a power of two (a compiled block is fastest with few, round shapes)
+    step = 1 << (max(1, _BLOCK_AGENTS // N).bit_length() - 1) if device.type in _HOST_DEVICES else M
     if step >= M:
-        return _orca_block(*args, K, full, lines).reshape(shape2)
-    out = [_orca_block(*(a if a is None or a.dim() == 0 else a[m : m + step] for a in args), K, full, lines)
-           for m in range(0, M, step)]
-    return torch.cat(out).reshape(shape2)
+        return _orca_block(*args, K, full, compile).reshape(shape2)
+    out = []
+    for m in range(0, M, step):
+        rows = torch.arange(m, m + step, device=device).clamp_max_(M - 1)
+        if m + step <= M:
+            rows = slice(m, m + step)
+        elif not compile:
+            rows = slice(m, M)
+        # (a compiled block keeps one shape: the last block repeats the last environment up to full size)
+        block = (a if a is None or a.dim() == 0 else a[rows] for a in args)
+        out.append(_orca_block(*block, K, full, compile))
+    return torch.cat(out)[:M].reshape(shape2)
+
+
+def _nearest(D: Tensor, K: int, j_idx: Tensor, fused: bool) -> tuple[Tensor, Tensor]:
+    """The ``K`` smallest entries of every column of ``D`` ``[N, A]`` (squared distances, +inf for self and
+    absent agents), ascending, exact ties to the lower index. Returns their values and indices ``j``, both
+    float32 ``[K, A]``; slots beyond the finite entries come out ``>= FLT_MAX`` (never valid).
+
+    Eager (``fused=False``, overwrites ``D``): each pick is lifted by FLT_MAX in place (six ops per pass).
+    Compiled (``fused=True``): the k-th pick is the first (distance, index) pair after the (k-1)-th in
+    lexicographic order, so every pass reads the original ``D``; Inductor would otherwise re-derive the
+    running copy inside every pass (K² work). Both give the same bits.
+    """
+    N, A = D.shape
+    if fused:
+        dist, slot = [], []
+        d_prev = torch.full((A,), -1.0, dtype=torch.float32, device=D.device)
+        s_prev = d_prev
+        for _ in range(K):
+            after = (D > d_prev) | ((D == d_prev) & (j_idx > s_prev))
+            d_prev = torch.where(after, D, float("inf")).amin(0)
+            s_prev = torch.where(after & (D == d_prev), j_idx, float(N - 1)).amin(0)
+            dist.append(d_prev)
+            slot.append(s_prev)
+        return torch.stack(dist), torch.stack(slot)
+    dist = torch.empty(K, A, dtype=torch.float32, device=D.device)
+    slot = torch.empty(K, A, dtype=torch.float32, device=D.device)
+    eq = torch.empty(N, A, dtype=torch.float32, device=D.device)
+    j_rev = float(N) - j_idx  # N - j: the largest among equal minima is the lowest index
+    for k in range(K):
+        torch.amin(D, 0, out=dist[k])
+        torch.eq(D, dist[k], out=eq)
+        eq.mul_(j_rev)
+        torch.amax(eq, 0, out=slot[k])
+        torch.eq(eq, slot[k], out=eq)
+        D.add_(eq, alpha=_BIG)  # take the chosen one out: it becomes >= FLT_MAX (or inf), never valid
+    return dist, float(N) - slot
 
 
 def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv_tau, nd, K: int, full: bool,
-                diag, j_rev, env, agent):
+                diag, j_idx, env, agent, fused: bool = False):
     """The ``K`` nearest neighbours of every agent and its ORCA lines (orca.md §2-3), in the ``[N, M]``
     layout (``px`` … ``rad``, ``pres``/``stat``/``moving`` masks or None) and the flat ``A = N*M`` one
     (``ox``, ``oy``, ``r2``, parameters). Returns ``(G, X, valid)``: lines ``[K, 4, A]``, their LP1
     quantities ``[K, 4, A]`` and the 0/1 mask of used lines ``[K, A]``. Fixed shapes, no host syncs."""
     N, M = px.shape
     A = N * M
-    device = px.device
     # --- neighbours: squared distances [j, i, m] from raw coordinates, self and absent excluded
     dx = px.unsqueeze(1) - px.unsqueeze(0)
     dy = py.unsqueeze(1) - py.unsqueeze(0)
     D = dx.mul_(dx).add_(dy.mul_(dy)).add_(diag)
     if pres is not None:
         D.add_(torch.where(pres, 0.0, float("inf")).unsqueeze(1))
-    D = D.view(N, A)
-    dist = torch.empty(K, A, dtype=torch.float32, device=device)
-    slot = torch.empty(K, A, dtype=torch.float32, device=device)
-    eq = torch.empty(N, A, dtype=torch.float32, device=device)
-    for k in range(K):
-        torch.amin(D, 0, out=dist[k])
-        torch.eq(D, dist[k], out=eq)
-        eq.mul_(j_rev)  # N - j on the minima, 0 elsewhere; the largest is the lowest index
-        torch.amax(eq, 0, out=slot[k])
-        torch.eq(eq, slot[k], out=eq)
-        D.add_(eq, alpha=_BIG)  # take the chosen one out: it becomes >= FLT_MAX (or inf), never valid
+    dist, j = _nearest(D.view(N, A), K, j_idx, fused)
     nd2 = (nd * nd).clamp_max(_BIG)
     valid = _lt(dist, nd2, (K, A))
-    j = N - slot  # neighbour's local index (float)
     g = j.to(torch.long).mul_(M).add_(env)  # its flat index in the [N, M] layout
     cols = (px, py, vx, vy, rad) + ((stat.to(torch.float32),) if stat is not None else ())
     src = torch.stack(cols).view(len(cols), A)
@@ -539,27 +601,20 @@ def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv
         lpy = vya + 0.5 * uy
     if moving is not None:  # frozen agents solve nothing
         valid = valid.mul_(moving.view(1, A))
-    G = torch.empty(K, 4, A, dtype=torch.float32, device=device)
-    torch.mul(lpx, valid, out=G[:, _PX])
-    torch.mul(lpy, valid, out=G[:, _PY])
-    torch.mul(dirx, valid, out=G[:, _DX])  # unused lines get direction 0
-    torch.mul(diry, valid, out=G[:, _DY])
+    G = torch.stack((lpx * valid, lpy * valid, dirx * valid, diry * valid), 1)  # unused: direction 0
     return G, _lp1_extras(G, r2, ox, oy, False), valid
 
 
-@functools.cache
-def _compiled_lines():
-    """``_orca_lines`` through ``torch.compile`` (built once per process; one graph per block shape)."""
-    return torch.compile(_orca_lines, dynamic=False)
-
-
-def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
-                K: int, full: bool, lines=_orca_lines) -> Tensor:
-    """``orca_velocities`` for ``[M, N, ...]`` inputs (validated; parameters 0-dim or ``[M, N]``);
-    ``lines`` builds the ORCA lines (``_orca_lines`` or its compiled version)."""
+def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
+               constants, K: int, full: bool, fused: bool, lazy: bool):
+    """Everything of ``_orca_block`` up to LP3, in the flattened ``[N*M]`` layout: neighbours, ORCA lines and
+    LP2 (``constants``: ``_constants(N, M, device)``; ``lazy`` as in ``_lp2``; ``fused`` as in ``_nearest``).
+    With ``lazy=False`` the shapes are fixed and nothing syncs with the host, so the stage compiles into one
+    graph. Returns ``(res [2, A], G [K, 4, A],
+    valid [K, A], fail [A], vmax [A], moving [N, M] bool or None)``; ``G``, ``valid`` and ``fail`` are None
+    for ``K = 0``."""
     M, N = radius.shape
     A = N * M
-    device = position.device
     inv_dt = _agent_nm(dt, M, N).reciprocal()
     inv_tau = _agent_nm(tau, M, N).reciprocal()
     nd = _agent_nm(nd, M, N)
@@ -590,22 +645,44 @@ def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, n
     inv_o = _sqrt(torch.addcmul(not_over, o2, over)).reciprocal_()
     res = torch.stack((_pick(over, (ox * inv_o) * vmax, ox, not_over),
                        _pick(over, (oy * inv_o) * vmax, oy, not_over)))
+    if K == 0:
+        return res, None, None, None, vmax, moving
+    G, X, valid = _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv_tau, nd, K,
+                              full, *constants, fused=fused)
+    res, _, fail = _lp2(G, X, res, False, lazy, True)
+    return res, G, valid, fail, vmax, moving
 
-    if K > 0:
-        G, X, valid = lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv_tau, nd,
-                            K, full, *_constants(N, M, device))
 
-        # --- LP2, and LP3 on the rows where it fails
-        host = device.type in _HOST_DEVICES
-        res, _, fail = _lp2(G, X, res, False, host and A * K * K >= _LAZY_MIN, True)
+@functools.cache
+def _compiled_block_lp2():
+    """``_block_lp2`` (fused, masked) through ``torch.compile``: one graph per block shape (static shapes
+    vectorise better here than symbolic ones, ~20% faster)."""
+    return torch.compile(functools.partial(_block_lp2, fused=True, lazy=False), dynamic=False)
+
+
+def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
+                K: int, full: bool, compiled: bool = False) -> Tensor:
+    """``orca_velocities`` for ``[M, N, ...]`` inputs (validated; parameters 0-dim or ``[M, N]``);
+    ``compiled`` runs the compiled stages (``_compiled_block_lp2``, ``_compiled_lp3``)."""
+    M, N = radius.shape
+    A = N * M
+    host = position.device.type in _HOST_DEVICES
+    args = (position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
+            _constants(N, M, position.device), K, full)
+    if compiled and K > 0:
+        res, G, valid, fail, vmax, moving = _compiled_block_lp2()(*args)
+    else:
+        lazy = host and A * K * K >= _LAZY_MIN
+        res, G, valid, fail, vmax, moving = _block_lp2(*args, fused=False, lazy=lazy)
+    if K > 0:  # LP3 on the rows where LP2 failed
         if host:
             idx = _lt(fail, float(K)).nonzero().squeeze(1)
             if idx.numel():
                 res.index_copy_(1, idx, _lp3(G.index_select(2, idx), valid.index_select(1, idx),
                                              res.index_select(1, idx), fail.index_select(0, idx),
-                                             vmax.index_select(0, idx), True))
+                                             vmax.index_select(0, idx), True, compiled))
         else:
-            res = _lp3(G, valid, res, fail, vmax, False)
+            res = _lp3(G, valid, res, fail, vmax, False, compiled)
 
     out = res.view(2, N, M)
     if moving is not None:
