@@ -25,7 +25,7 @@ from ebcadrl.models.features import (
     robot_state,
     zero_absent,
 )
-from ebcadrl.models.sarl import linear_stack, run_mlp
+from ebcadrl.models.sarl import linear_stack, run_value_mlp
 
 
 class CADRL(nn.Module):
@@ -46,7 +46,7 @@ class CADRL(nn.Module):
 
     def pairwise(self, features: torch.Tensor) -> torch.Tensor:
         """Pairwise values ``[..., N]`` of rows ``[..., N, F]`` (no masking)."""
-        return run_mlp(self.mlp, features)[..., 0]
+        return run_value_mlp(self.mlp, features)[..., 0]
 
     def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
         """Value ``[..., 1]``: min of the pairwise values over present entities (phantom row if none)."""

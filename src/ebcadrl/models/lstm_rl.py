@@ -26,7 +26,7 @@ from ebcadrl.models.features import (
     robot_state,
     zero_absent,
 )
-from ebcadrl.models.sarl import linear_stack, run_mlp
+from ebcadrl.models.sarl import linear_stack, run_value_mlp
 
 
 class LSTMRL(nn.Module):
@@ -70,5 +70,5 @@ class LSTMRL(nn.Module):
         )
         _, (h_n, _) = self.lstm(packed)
         h = torch.where((lengths > 0)[:, None], h_n[-1], h_n.new_zeros(()))  # [E, H]
-        value = run_mlp(self.mlp, torch.cat([robot_state(x, mask), h], dim=-1))
+        value = run_value_mlp(self.mlp, torch.cat([robot_state(x, mask), h], dim=-1))
         return value.reshape(*lead, 1)

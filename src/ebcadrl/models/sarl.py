@@ -48,6 +48,19 @@ def run_mlp(layers: nn.ModuleList, x: torch.Tensor, last_relu: bool = False) -> 
     return x
 
 
+def run_value_mlp(layers: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
+    """``x [..., in] → [..., 1]``: ``run_mlp`` of a value MLP whose last layer has width 1, that last
+    layer in float32 whatever the precision of the others (bfloat16 autocast or weights). A bfloat16
+    value keeps 8 significant bits, so many of the lookahead's 81 candidate values come out equal and
+    the tie goes to the first action; the float32 head costs nothing (one dot product per state)."""
+    if len(layers) > 1:
+        x = run_mlp(layers[:-1], x, last_relu=True)
+    head = layers[-1]
+    bias = None if head.bias is None else head.bias.float()
+    with torch.autocast(x.device.type, enabled=False):
+        return nn.functional.linear(x.float(), head.weight.float(), bias)
+
+
 class SARL(nn.Module):
     """SARL / EB-CADRL value network: ``forward(features [..., N, F], present [..., N]) → [..., 1]``.
 
@@ -101,7 +114,7 @@ class SARL(nn.Module):
             weights = torch.cat([w for _, w in parts])
 
         robot = robot_state(x, mask).to(crowd.dtype)
-        value = run_mlp(self.mlp3, torch.cat([robot, crowd], dim=-1))
+        value = run_value_mlp(self.mlp3, torch.cat([robot, crowd], dim=-1))
         value = value.reshape(*lead, 1)
         if return_attention:
             n_in = features.shape[-2]  # n is 1 when the input had no entity slots
