@@ -246,14 +246,14 @@ def test_bfloat16_close_to_float32(recorded, recorded_lookahead):
     assert (choice == f32.argmax(-1)).float().mean() >= 0.25
 
 
-# bfloat16 compiles a second graph (about a minute on a quiet core): opt-in.
-@pytest.mark.parametrize("precision", ["float32", pytest.param("bfloat16", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
 def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_lookahead, precision):
-    """``policy.compile`` (``FrozenValueNetwork``: torch.compile with frozen weights) on the recorded
-    states: float32 keeps the eager tolerances (values to VALUE_TOL, the recorded actions), bfloat16
-    the bounds of ``test_bfloat16_close_to_float32`` (weights cast once instead of per call)."""
+    """``policy.compile`` (``FrozenValueNetwork``: torch.compile in chunks of joint states, bfloat16
+    with frozen weights; compiled features) on the recorded states: float32 keeps the eager tolerances
+    (values to VALUE_TOL, the recorded actions), bfloat16 the bounds of ``test_bfloat16_close_to_float32``
+    (weights cast once instead of per call)."""
     frozen = FrozenValueNetwork(recorded["net"], precision)
-    policy = make_policy(frozen)
+    policy = make_policy(frozen, compile_features=True)
     with torch.no_grad():
         _, next_value, value = policy.candidate_values(recorded["obs"])
     assert next_value.dtype == torch.float32

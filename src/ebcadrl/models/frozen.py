@@ -1,48 +1,86 @@
 """A value network with fixed weights, compiled for inference (evaluation and benchmarks only).
 
-``torch.compile`` with Inductor's *freezing* folds the weights into the compiled graph as constants:
-on the CPU it pre-packs them for oneDNN and fuses bias and ReLU into the matrix products, which is
-what bfloat16 needs to come near its matmul roof (eager bfloat16 spends most of its time outside the
-products). Because the weights are baked in, the compiled copy never sees later updates: build it only
-where the weights no longer change (``ebcadrl.evaluate``, ``ebcadrl.bench``), never inside training.
+``torch.compile`` runs the network on fixed-size chunks of joint states, so that one compiled graph
+(plus one for the last, shorter chunk) serves every batch size. In bfloat16 the graph is built with
+Inductor's *freezing*: the weights become constants of the graph, pre-packed for oneDNN with bias and
+ReLU fused into the matrix products, which is what bfloat16 needs to come near its matmul roof (eager
+autocast spends much of its time outside the products). In float32 freezing gains nothing measurable
+(oneDNN's packed float32 products are no faster than plain ones here), and a graph with frozen weights
+is never cached on disk, so float32 compiles without it. Because the weights are baked in, the
+compiled copy never sees later updates: build it only where the weights no longer change
+(``ebcadrl.evaluate``, ``ebcadrl.bench``), never inside training.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 
 import torch
 from torch import nn
+from torch._inductor import config as inductor_config
 
 __all__ = ["FrozenValueNetwork"]
 
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
 
+class _CastInputs(nn.Module):
+    """``network(features.to(dtype), present)``: the cast inside the compiled graph, fused into the
+    network's first kernel."""
+
+    def __init__(self, network: nn.Module, dtype: torch.dtype) -> None:
+        super().__init__()
+        self.network, self.dtype = network, dtype
+
+    def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        return self.network(features.to(self.dtype), present)
+
+
 class FrozenValueNetwork(nn.Module):
     """``forward(features [..., N, F], present [..., N]) → value [..., 1]`` (float32) of a frozen,
     compiled copy of ``network`` whose weights are cast to ``precision`` (``float32``/``bfloat16``).
 
-    Inputs are cast to that precision; the value comes back as float32. The first call for each input
-    shape compiles (tens of seconds on a CPU); later calls of that shape reuse it. Call it under
-    ``torch.no_grad()`` or ``torch.inference_mode()`` (the lookahead does): freezing needs no autograd.
-    Attributes the lookahead reads from value networks (``entity_type``) are forwarded.
+    ``network`` must value each joint state on its own (every value network here does): the input is
+    flattened to ``[E, N, F]`` and run in chunks of ``chunk_rows // N`` joint states, the last chunk
+    shorter. Each new chunk shape compiles once (about 10–20 s on a CPU): a lookahead over B envs
+    needs two, and the full chunk is shared by every B. Call it under ``torch.no_grad()`` or
+    ``torch.inference_mode()`` (the lookahead does). Attributes the lookahead reads from value
+    networks (``entity_type``) are forwarded.
     """
 
-    def __init__(self, network: nn.Module, precision: str = "float32") -> None:
+    def __init__(self, network: nn.Module, precision: str = "float32", chunk_rows: int = 4096) -> None:
         super().__init__()
         if precision not in _DTYPES:
             raise ValueError(f"precision must be one of {sorted(_DTYPES)}, got {precision!r}")
+        if int(chunk_rows) < 1:
+            raise ValueError(f"chunk_rows must be a positive int, got {chunk_rows!r}")
         self.precision = precision
         self.dtype = _DTYPES[precision]
+        self.chunk_rows = int(chunk_rows)
         self.entity_type = getattr(network, "entity_type", True)
         frozen = copy.deepcopy(network).to(self.dtype).eval()
         for p in frozen.parameters():
             p.requires_grad_(False)
         self.network = frozen
-        self._compiled = torch.compile(frozen, dynamic=False, options={"freezing": True})
+        self._compiled = torch.compile(_CastInputs(frozen, self.dtype), dynamic=False)
+
+    def _freezing(self) -> contextlib.AbstractContextManager:
+        # Inductor reads `freezing` from its global config when a graph is compiled (on a call with a new
+        # shape); `torch.compile(options={"freezing": True})` does not reach that check (torch 2.13), so
+        # the weights would stay graph inputs and nothing would be packed or fused.
+        if self.dtype == torch.bfloat16:
+            return inductor_config.patch(freezing=True)
+        return contextlib.nullcontext()
 
     def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
         if torch.is_grad_enabled():
             raise RuntimeError("FrozenValueNetwork is for inference: call it under torch.no_grad()")
-        return self._compiled(features.to(self.dtype), present).float()
+        *lead, n, f = features.shape
+        x, mask = features.reshape(-1, n, f), present.reshape(-1, n)
+        if x.shape[0] == 0:
+            return features.new_zeros(*lead, 1, dtype=torch.float32)
+        step = max(1, self.chunk_rows // max(n, 1))
+        with self._freezing():
+            values = [self._compiled(x[i : i + step], mask[i : i + step]) for i in range(0, x.shape[0], step)]
+        return torch.cat(values).reshape(*lead, 1).float()

@@ -48,7 +48,8 @@ class PolicyConfig:
     bootstrap_terminal: add γ̄·V(s') also for candidates that end the episode (the paper and the
     authors' release do); ``false`` scores successes and collisions by their reward alone.
     compile: evaluation only: act with a compiled copy of the value network whose weights are frozen
-    in ``precision`` (``models.frozen.FrozenValueNetwork``); training refuses it (it updates them).
+    in ``precision`` (``models.frozen.FrozenValueNetwork``) and compiled candidate features; training
+    refuses it (it updates the weights).
     """
 
     human_model: str = "oracle"
@@ -72,7 +73,8 @@ class OneStepLookahead(TensorDictModuleBase):
 
     Reads the env observation (``OBSERVATION_KEYS``) and writes ``action`` (``[B]`` int64, the first
     argmax) and ``lookahead_value`` (``[B]``, the chosen candidate's R + γ̄·V). ``discount`` is
-    γ^(Δt·v_pref), the per-step discount of the paper.
+    γ^(Δt·v_pref), the per-step discount of the paper. ``compile_features``: build the candidates'
+    features through ``torch.compile`` (one compilation per batch size; the last float bit may differ).
     """
 
     in_keys = OBSERVATION_KEYS
@@ -89,6 +91,7 @@ class OneStepLookahead(TensorDictModuleBase):
         human_model: Literal["oracle", "constant_velocity"] = "oracle",
         precision: Literal["float32", "bfloat16"] = "float32",
         bootstrap_terminal: bool = True,
+        compile_features: bool = False,
     ) -> None:
         super().__init__()
         validate_policy(PolicyConfig(human_model, precision, bootstrap_terminal))
@@ -100,6 +103,9 @@ class OneStepLookahead(TensorDictModuleBase):
         self.human_model = human_model
         self.precision = precision
         self.bootstrap_terminal = bootstrap_terminal
+        # Twenty-odd elementwise ops on [B, A, N] become one kernel (a new B compiles in seconds).
+        self._features = (torch.compile(robot_centric_features, dynamic=False) if compile_features
+                          else robot_centric_features)
 
     def candidate_values(self, td: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:
         """Reward, next-state value and total value of every candidate: three ``[B, A]`` tensors."""
@@ -119,7 +125,7 @@ class OneStepLookahead(TensorDictModuleBase):
         N = entity_position.shape[-2]
         per_action = (*batch, A, N)
         entity_type = td["entities", "type"] if getattr(self.value_network, "entity_type", True) else None
-        features = robot_centric_features(
+        features = self._features(
             move.robot_position,
             velocity,
             td["robot", "goal"].unsqueeze(-2).expand(*batch, A, 2),

@@ -96,7 +96,8 @@ def make_value_network(cfg: Config, device: torch.device) -> nn.Module:
 
 def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> OneStepLookahead:
     """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward. A
-    ``FrozenValueNetwork`` carries its own precision (no autocast around it)."""
+    ``FrozenValueNetwork`` (``policy.compile``) carries its own precision (no autocast around it), and
+    the candidates' features are then compiled too."""
     frozen = isinstance(value_network, FrozenValueNetwork)
     return OneStepLookahead(
         value_network,
@@ -107,6 +108,7 @@ def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> O
         human_model=cfg.policy.human_model,
         precision="float32" if frozen else cfg.policy.precision,
         bootstrap_terminal=cfg.policy.bootstrap_terminal,
+        compile_features=frozen,
     ).to(env.device)
 
 
