@@ -98,7 +98,7 @@ def data_final_position(data):
 
 def test_compiled_step_gives_the_same_bits(orca_reference):
     """``compile=True`` (the step through torch.compile) changes no bit: RVO2's 27-entity scene for 40
-    free steps (per-agent parameters, static discs) and a batch with absent agents."""
+    free steps (per-agent parameters, static discs with half responsibility)."""
     data, s = _load(orca_reference, "square_crossing_24_static_3")
     dt = data["timeStep"]
     p, v = s["position"].clone(), s["velocity"].clone()
@@ -109,23 +109,21 @@ def test_compiled_step_gives_the_same_bits(orca_reference):
         assert torch.equal(w, v)
         p, q = p + v * dt, q + w * dt
     assert torch.equal(q, data_final_position(data))  # and both are RVO2's trajectory
-    pos, vel, pref, radius, vmax, static = _random_state(12, 9, seed=5)
-    present = torch.rand(12, 9, generator=torch.Generator().manual_seed(6)) < 0.7
-    kw = dict(static=static, present=present)
-    eager = _orca(pos, vel, pref, radius, vmax, **kw)
-    assert torch.equal(_orca(pos, vel, pref, radius, vmax, **kw, compile=True), eager)
 
 
 def test_compiled_step_gives_the_same_bits_on_a_crowd(monkeypatch):
-    """The compiled step on 40 crowded 27-entity scenes, 16 steps, equals the eager one bit for bit, through
-    every path the compiled code adds: blocks of 16 environments (the last one padded with copies), LP3 on
-    the gathered rows, its later lines solved masked for all lines (8 steps) and on the gathered (line, row)
-    pairs (8 steps, ``_PAIRS_MIN`` lowered so that every block takes that path)."""
+    """The compiled step on 40 crowded 27-entity scenes with ~10% absent entities, 16 steps, equals the
+    eager one bit for bit, through every path the compiled code adds: blocks of 16 environments (the last
+    one padded with copies), LP3 on the gathered rows, its later lines solved masked for all lines (8 steps)
+    and on the gathered (line, row) pairs (8 steps, ``_PAIRS_MIN`` lowered so that every block takes that
+    path)."""
     monkeypatch.setattr(orca_mod, "_BLOCK_AGENTS", 16 * 27)
     scene = default_scene(40, seed=3)
     p = scene["position"]
     v = torch.zeros_like(p)
-    kw = dict(time_step=0.25, neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0, static=scene["static"])
+    present = torch.rand(p.shape[:2], generator=torch.Generator().manual_seed(6)) < 0.9
+    kw = dict(time_step=0.25, neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0, static=scene["static"],
+              present=present)
     lp3_rows = 0
     for step in range(16):
         if step == 8:

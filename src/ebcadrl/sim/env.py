@@ -88,9 +88,10 @@ def orca_step(
     static: torch.Tensor,
     present: torch.Tensor,
     time_step: float,
+    compile: bool | None = None,
 ) -> torch.Tensor:
     """``orca_velocities`` with the parameters of ``cfg``; tensors ``[..., N, 2]`` / ``[..., N]``,
-    returns the new velocities ``[..., N, 2]`` (m/s)."""
+    returns the new velocities ``[..., N, 2]`` (m/s). ``compile``: overrides ``cfg.compile``."""
     return orca_velocities(
         position,
         velocity,
@@ -104,7 +105,7 @@ def orca_step(
         static=static,
         present=present,
         static_responsibility=cfg.static_responsibility,
-        compile=cfg.compile,
+        compile=cfg.compile if compile is None else compile,
     )
 
 
@@ -258,8 +259,11 @@ class CrowdNavEnv(EnvBase):
 
     # ------------------------------------------------------------- dynamics
     def _entity_preview(self, s: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """The entities' ORCA step from the state ``s`` (batch ``[b]``): next positions and velocities."""
+        """The entities' ORCA step from the state ``s`` (batch ``[b]``): next positions and velocities.
+        With ``orca.compile`` only a full batch is compiled: the rows of a partial reset come in every
+        count, and each count would compile a graph of its own (the two give the same bits)."""
         o, dt = self.cfg.orca, self.time_step
+        compile = o.compile and s.batch_size[0] == self.batch_size[0]
         position, velocity = s["ent_position"], s["ent_velocity"]
         static, present = s["ent_static"], s["ent_present"]
         pref = preferred_velocity(position, s["ent_goal"], s["ent_v_pref"], dt)
@@ -277,7 +281,8 @@ class CrowdNavEnv(EnvBase):
             static = torch.cat([static, torch.zeros_like(static[..., :1])], dim=-1)
             present = torch.cat([present, torch.ones_like(present[..., :1])], dim=-1)
         new_velocity = orca_step(
-            o, position, velocity, pref, radius, max_speed, static=static, present=present, time_step=dt
+            o, position, velocity, pref, radius, max_speed, static=static, present=present, time_step=dt,
+            compile=compile,
         )[..., : self.num_entities, :]
         return s["ent_position"] + new_velocity * dt, new_velocity
 
