@@ -255,3 +255,25 @@ def read_wandb_records(path: Path):
             record.ParseFromString(pending)
             pending = b""
             yield record
+
+
+def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
+    """``algo.compile``: the compiled loss (its forward and backward graphs) on a replay batch gives the
+    eager loss and gradients, up to float32 rounding of the fused kernels."""
+    from ebcadrl.training.builders import build_trainer
+
+    trainer = build_trainer(compose_cfg("+experiment=smoke", "algo.compile=true"), tmp_path)
+    assert trainer._loss_value is not trainer._loss_value_eager
+    trainer.imitation()
+    batch = trainer.replay.sample()
+    params = trainer.optimizer.param_groups[0]["params"]
+    results = []
+    for loss_value in (trainer._loss_value_eager, trainer._loss_value):
+        trainer.optimizer.zero_grad(set_to_none=True)
+        loss = loss_value(batch.clone())
+        loss.backward()
+        results.append((loss.detach(), [p.grad.clone() for p in params]))
+    (eager, eager_grads), (compiled, compiled_grads) = results
+    assert torch.isclose(compiled, eager, rtol=1e-5), (compiled, eager)
+    for g_compiled, g_eager in zip(compiled_grads, eager_grads, strict=True):
+        torch.testing.assert_close(g_compiled, g_eager, rtol=1e-4, atol=1e-6)

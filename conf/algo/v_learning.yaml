@@ -16,3 +16,4 @@ eps_decay_episodes: 25000
 labels: store
 loss: l2
 precision: float32
+compile: false

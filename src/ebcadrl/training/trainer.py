@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
@@ -108,6 +109,9 @@ class Trainer:
         self._pending_rng: dict | None = None
         self._video_env: CrowdNavEnv | None = None
         self._update_autocast = cfg.algo.precision == "bfloat16"
+        self._loss_value = self._loss_value_eager
+        if cfg.algo.compile:
+            self._loss_value = torch.compile(self._loss_value_eager)
 
     # ------------------------------------------------------------------ paths
     @property
@@ -348,11 +352,15 @@ class Trainer:
         log_scalars(self.logger, row, step=c.episodes)
         self._append_csv(self.run_dir / "metrics" / "train.csv", {"episode": c.episodes, **row})
 
+    def _loss_value_eager(self, batch: TensorDictBase) -> torch.Tensor:
+        """The V-learning loss of a replay batch (scalar), in ``algo.precision``; compiled as a whole
+        (forward and backward graphs) with ``algo.compile``."""
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._update_autocast):
+            return self.loss(batch)["loss_value"]
+
     def _update(self) -> None:
         """One SGD step on a replay batch, then the target updater's step."""
-        batch = self.replay.sample()
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._update_autocast):
-            loss = self.loss(batch)["loss_value"]
+        loss = self._loss_value(self.replay.sample())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
