@@ -81,6 +81,7 @@ def test_lookahead_quick(tmp_path):
     for r in records:
         if r["name"] == "lookahead_gflops":
             assert r["flops_per_decision"] == pytest.approx(81 * (11_430_200 + 16_200))
+            # one repeat: the median of the rounds' fractions is the ratio of the two medians
             assert r["roof_fraction"] == pytest.approx(r["value"] / r["roof_gflops"])
             assert r["network_gflops"] > 0
         if r["name"] == "lookahead_decisions_per_s":
@@ -96,6 +97,30 @@ def test_train_quick(tmp_path):
     assert loop["acting_s"] > 0 and loop["updating_s"] > 0 and loop["episodes"] >= 1
     assert loop["updates"] == loop["episodes"] * loop["updates_per_episode"]
     assert loop["value"] == pytest.approx(loop["env_steps"] / (loop["acting_s"] + loop["updating_s"]))
+    assert loop["steps_per_episode"] == pytest.approx(loop["env_steps"] / loop["episodes"])
+    assert loop["weights"] == "random" and loop["precision"] == loop["update_precision"] == "float32"
+
+
+def test_train_from_trained_weights_in_bfloat16(tmp_path, ebcadrl_reference):
+    """``--weights`` starts the loop from the authors' network (no imitation fit), ``--update-precision``
+    sets the updates' autocast; both are recorded."""
+    weights = str(ebcadrl_reference / "eb-cadrl_rl_model_val_state_dict.pt")
+    records = run_main(tmp_path, "train", "--quick", "--update-precision", "bfloat16", "--weights", weights)
+    updates = next(r for r in records if r["name"] == "updates_per_s")
+    loop = next(r for r in records if r["name"] == "train_env_steps_per_s")
+    assert updates["precision"] == loop["update_precision"] == "bfloat16" and loop["precision"] == "float32"
+    assert loop["weights"] == weights and loop["episodes"] >= 1
+    assert loop["steps_per_episode"] > 0 and loop["warmup_episodes"] >= 2
+
+
+def test_append_keeps_earlier_records(tmp_path):
+    out = tmp_path / "bench.json"
+    out.write_text(json.dumps([{"name": "earlier"}]))
+    with torch.random.fork_rng():
+        assert main(["eval", "--quick", "--json", str(out), "--append"]) == 0
+    records = json.loads(out.read_text())
+    assert records[0] == {"name": "earlier"}
+    check_records(records[1:], {"eval_env_steps_per_s"}, {2})
 
 
 def test_eval_quick(tmp_path):

@@ -7,10 +7,14 @@ Sections (each prints a table and adds records to ``--json``):
   ORCA solve), without resets and with the collector's ``step_and_maybe_reset``.
 * ``lookahead``: ``OneStepLookahead`` decisions/s with the paper-size EB-CADRL network in float32 and
   bfloat16 autocast, the network's achieved GFLOP/s inside it, and a plain ``torch.mm`` roof over the
-  same layer shapes and row counts.
+  same layer shapes and row counts, timed alternately with the lookahead.
 * ``train``: SGD updates/s on a full replay buffer (``Trainer._update``), and env-steps/s of the real
-  training loop (``Trainer.reinforcement``) over a fixed time budget.
+  training loop (``Trainer.reinforcement``) over a fixed time budget, acting in ``--precision`` and
+  updating in ``--update-precision``, from ``--weights`` (e.g. the authors' network) or a random start.
 * ``eval``: env-steps/s of greedy evaluation (``evaluate_policy``) on the test split.
+
+``--compile`` adds the compiled variants (ORCA, ``policy.compile``) beside the eager ones and makes the
+train section's updates compiled (``algo.compile``).
 
 Every record is ``{"name", "batch", "value", "unit", "device", "precision", ...extras}``; ``vs_b1`` is
 the value divided by the B = 1 (serial) value of the same measurement when that was run too. Rates are
@@ -43,6 +47,7 @@ from ebcadrl.models.frozen import FrozenValueNetwork
 from ebcadrl.models.sarl import SARL
 from ebcadrl.sim.orca_bench import benchmark_orca
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
+from ebcadrl.training.checkpoint import write_text_atomic
 from ebcadrl.training.evaluation import evaluate_policy
 
 SECTIONS = ("sim", "lookahead", "train", "eval")
@@ -65,12 +70,13 @@ class BenchOptions:
     repeats: int
     warmup: int  # untimed calls before calibration
     precision: str  # acting precision of the train and eval sections
+    update_precision: str  # precision of the SGD updates in the train section (algo.precision)
     train_envs: tuple[int, ...]
     train_seconds: float  # RL budget per entry of train_envs
     replay_fill: int  # transitions in the replay buffer while timing updates
     eval_envs: tuple[int, ...]
     eval_rounds: int  # episodes per env row in eval
-    eval_weights: str | None
+    weights: str | None  # value-network checkpoint of the train and eval sections (None: random init)
     compile: bool = False  # also time the compiled variants (the ORCA step, the frozen network)
 
     def section_batches(self, section: str) -> tuple[int, ...]:
@@ -94,40 +100,57 @@ def progress(section: str, text: str) -> None:
     print(f"[{section}] {text}", file=sys.stderr, flush=True)
 
 
-def time_rate(fn: Callable[[], object], units_per_call: float, opts: BenchOptions,
-              before_repeats: Callable[[], None] | None = None) -> tuple[float, dict]:
-    """Median rate of ``fn`` in units/s (``units_per_call`` units of work per call).
+def time_rates(fns: Sequence[tuple[Callable[[], object], float]], opts: BenchOptions,
+               before_repeats: Callable[[], None] | None = None) -> list[tuple[float, dict]]:
+    """Median rates of several ``(fn, units_per_call)`` in units/s, their timed repeats interleaved
+    (fn 0, fn 1, …, fn 0, fn 1, …) so that a slow phase of a busy machine hits all of them alike.
 
-    ``opts.warmup`` untimed calls, one timed calibration call that fixes the number of calls per repeat
-    (enough to last ``opts.target_s`` seconds, at least one), then ``before_repeats()`` (when given:
-    e.g. to zero counters that should cover the timed calls only) and ``opts.repeats`` timed repeats.
-    Returns the median rate and ``{"calls", "repeats", "seconds", "spread"}`` (seconds: all timed
-    repeats together; spread: (max − min) / median of the repeats' rates).
+    Per fn: ``opts.warmup`` untimed calls and one timed calibration call that fixes the number of calls
+    per repeat (enough to last ``opts.target_s`` seconds, at least one); then ``before_repeats()`` (when
+    given: e.g. to zero counters that should cover the timed calls only) and ``opts.repeats`` rounds of
+    one timed repeat per fn. Returns per fn its median rate and ``{"calls", "repeats", "seconds",
+    "spread", "rates"}`` (seconds: all its timed repeats together; spread: (max − min) / median of the
+    repeats' rates; rates: the repeats' rates in order, round k of every fn timed back to back).
     """
     device = opts.device
-    for _ in range(opts.warmup):
-        fn()
-    sync(device)
-    t0 = time.perf_counter()
-    fn()
-    sync(device)
-    once = time.perf_counter() - t0
-    calls = max(1, math.ceil(opts.target_s / max(once, 1e-9)))
-    if before_repeats is not None:
-        before_repeats()
-    rates, total = [], 0.0
-    for _ in range(opts.repeats):
-        sync(device)
-        t0 = time.perf_counter()
-        for _ in range(calls):
+    calls = []
+    for fn, _ in fns:
+        for _ in range(opts.warmup):
             fn()
         sync(device)
-        elapsed = time.perf_counter() - t0
-        total += elapsed
-        rates.append(units_per_call * calls / elapsed)
-    median = statistics.median(rates)
-    return median, {"calls": calls, "repeats": opts.repeats, "seconds": total,
-                    "spread": (max(rates) - min(rates)) / median}
+        t0 = time.perf_counter()
+        fn()
+        sync(device)
+        once = time.perf_counter() - t0
+        calls.append(max(1, math.ceil(opts.target_s / max(once, 1e-9))))
+    if before_repeats is not None:
+        before_repeats()
+    rates: list[list[float]] = [[] for _ in fns]
+    totals = [0.0] * len(fns)
+    for _ in range(opts.repeats):
+        for k, (fn, units_per_call) in enumerate(fns):
+            sync(device)
+            t0 = time.perf_counter()
+            for _ in range(calls[k]):
+                fn()
+            sync(device)
+            elapsed = time.perf_counter() - t0
+            totals[k] += elapsed
+            rates[k].append(units_per_call * calls[k] / elapsed)
+    out = []
+    for k in range(len(fns)):
+        median = statistics.median(rates[k])
+        out.append((median, {"calls": calls[k], "repeats": opts.repeats, "seconds": totals[k],
+                             "spread": (max(rates[k]) - min(rates[k])) / median, "rates": rates[k]}))
+    return out
+
+
+def time_rate(fn: Callable[[], object], units_per_call: float, opts: BenchOptions,
+              before_repeats: Callable[[], None] | None = None) -> tuple[float, dict]:
+    """``time_rates`` of one ``fn``: its median rate and ``{"calls", "repeats", "seconds", "spread"}``."""
+    rate, info = time_rates([(fn, units_per_call)], opts, before_repeats)[0]
+    del info["rates"]
+    return rate, info
 
 
 def record(name: str, batch: int, value: float, unit: str, opts: BenchOptions, precision: str = "float32",
@@ -248,22 +271,22 @@ def sarl_flops(net: SARL, states: int, entities: int) -> tuple[int, int]:
     return matmul, matmul + states * pooling
 
 
-def matmul_roof(shapes: Sequence[tuple[int, int, int]], dtype: torch.dtype, opts: BenchOptions) -> float:
-    """GFLOP/s of plain ``torch.mm`` over ``shapes`` (``(rows, in, out)``, run in order) in ``dtype``:
-    what the same matrix products achieve without the network around them."""
+def matmul_roof(shapes: Sequence[tuple[int, int, int]], dtype: torch.dtype,
+                device: torch.device) -> tuple[Callable[[], None], int]:
+    """Plain ``torch.mm`` over ``shapes`` (``(rows, in, out)``, run in order) in ``dtype`` on random
+    inputs: what the same matrix products achieve without the network around them. Returns the
+    function that runs them once (under inference mode) and its FLOPs."""
     gen = torch.Generator().manual_seed(0)
-    xs = {(r, i): torch.randn(r, i, generator=gen).to(opts.device, dtype) for r, i, _ in shapes}
-    ws = {(i, o): (torch.randn(i, o, generator=gen) / math.sqrt(i)).to(opts.device, dtype)
+    xs = {(r, i): torch.randn(r, i, generator=gen).to(device, dtype) for r, i, _ in shapes}
+    ws = {(i, o): (torch.randn(i, o, generator=gen) / math.sqrt(i)).to(device, dtype)
           for _, i, o in shapes}
 
     def run() -> None:
-        for r, i, o in shapes:
-            torch.mm(xs[(r, i)], ws[(i, o)])
+        with torch.inference_mode():
+            for r, i, o in shapes:
+                torch.mm(xs[(r, i)], ws[(i, o)])
 
-    flops = sum(2 * r * i * o for r, i, o in shapes)
-    with torch.inference_mode():
-        calls_per_s, _ = time_rate(run, 1, opts)
-    return flops * calls_per_s / 1e9
+    return run, sum(2 * r * i * o for r, i, o in shapes)
 
 
 class ForwardTimer:
@@ -298,8 +321,10 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bo
     the paper-size EB-CADRL network on ``batch`` default scenes; the network's FLOP rate over the whole
     decision (network FLOPs per decision × decisions/s) and inside its own forward calls; the share of
     the decision time spent in the network (the rest: candidate moves, reward scoring, features); and
-    the ``torch.mm`` roof of the network's layer shapes in ``precision``. ``compiled``: act with the
-    frozen compiled copy of ``policy.compile`` (``FrozenValueNetwork``) instead of eager autocast."""
+    the ``torch.mm`` roof of the network's layer shapes in ``precision``, timed in repeats alternating
+    with the lookahead's; ``roof_fraction`` is the median over those rounds of each round's fraction.
+    ``compiled``: act with the frozen compiled copy of ``policy.compile`` (``FrozenValueNetwork``)
+    instead of eager autocast."""
     cfg = Config()
     cfg.policy.precision = precision
     env = make_env(cfg, split="train", num_envs=batch, device=opts.device)
@@ -323,16 +348,21 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bo
         timer.zero()
         wall[0] = 0.0
 
-    try:
-        decisions_per_s, info = time_rate(decide, batch, opts, before_repeats=zero)
-    finally:
-        timer.remove()
-
     states = batch * actions
     matmul_flops, total_flops = sarl_flops(net, states, entities)
     per_decision = total_flops / batch
+    roof_run, roof_flops = matmul_roof(sarl_layer_shapes(net, states, entities), getattr(torch, precision),
+                                       opts.device)
+    try:  # the roof's repeats alternate with the lookahead's: both see the same machine
+        (decisions_per_s, info), (roof_calls_per_s, roof_info) = time_rates(
+            [(decide, batch), (roof_run, 1)], opts, before_repeats=zero)
+    finally:
+        timer.remove()
     achieved = per_decision * decisions_per_s / 1e9
-    roof = matmul_roof(sarl_layer_shapes(net, states, entities), getattr(torch, precision), opts)
+    roof = roof_flops * roof_calls_per_s / 1e9
+    # the fraction of each round (lookahead repeat, roof repeat right after it), median over the rounds
+    fraction = statistics.median(per_decision * d / (roof_flops * r)
+                                 for d, r in zip(info.pop("rates"), roof_info["rates"], strict=True))
     shape = {"actions": actions, "entities": entities, "compiled": compiled}
     return [
         record("lookahead_decisions_per_s", batch, decisions_per_s, "decisions/s", opts, precision,
@@ -340,8 +370,9 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bo
         record("lookahead_gflops", batch, achieved, "GFLOP/s", opts, precision, **shape,
                flops_per_decision=per_decision, matmul_flops_per_decision=matmul_flops / batch,
                network_gflops=total_flops * timer.calls / timer.seconds / 1e9, roof_gflops=roof,
-               roof_fraction=achieved / roof),
-        record("matmul_roof_gflops", batch, roof, "GFLOP/s", opts, precision, **shape),
+               roof_fraction=fraction),
+        record("matmul_roof_gflops", batch, roof, "GFLOP/s", opts, precision, **shape,
+               spread=roof_info["spread"]),
     ]
 
 
@@ -370,19 +401,43 @@ class _DeadlinePassed(Exception):
     """Raised by ``_deadline`` when the training loop overran its budget by far."""
 
 
-class _BudgetProbe:
-    """Stands in for the trainer's logger (it only needs ``log_metrics``): keeps the last ``perf/*``
-    scalars the training loop reports and stops the loop once acting + updating exceed
-    ``budget_s`` seconds. With ``trainer.log_every_episodes = 1`` the loop logs after every collector
-    batch in which an episode finished."""
+@dataclass
+class _LoopPoint:
+    """The training loop's cumulative figures at one of its reports."""
 
-    def __init__(self, budget_s: float) -> None:
-        self.budget_s = float(budget_s)
-        self.last: dict[str, float] = {}
+    acting_s: float
+    updating_s: float
+    env_steps: int
+    episodes: int
+    updates: int
+
+
+class _BudgetProbe:
+    """Stands in for the trainer's logger (it only needs ``log_metrics``). At each report of the
+    training loop it reads the loop's cumulative ``perf/acting_s`` and ``perf/updating_s`` and the
+    trainer's counters. The first report at which ``warmup_episodes`` episodes have finished starts
+    the measured window; the first report ``budget_s`` seconds of acting + updating later ends it and
+    stops the loop. With ``trainer.log_every_episodes = 1`` the loop reports after every collector batch
+    in which an episode finished."""
+
+    def __init__(self, counters, budget_s: float, warmup_episodes: int) -> None:
+        self.counters, self.budget_s, self.warmup_episodes = counters, float(budget_s), int(warmup_episodes)
+        self.start: _LoopPoint | None = None
+        self.end: _LoopPoint | None = None
 
     def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
-        self.last.update({k: v for k, v in metrics.items() if k.startswith("perf/")})
-        if self.last.get("perf/acting_s", 0.0) + self.last.get("perf/updating_s", 0.0) >= self.budget_s:
+        if "perf/acting_s" not in metrics:
+            return
+        c = self.counters
+        point = _LoopPoint(metrics["perf/acting_s"], metrics["perf/updating_s"], c.env_steps, c.episodes,
+                           c.updates)
+        if self.start is None:
+            if point.episodes >= self.warmup_episodes:
+                self.start = point
+            return
+        self.end = point
+        spent = (point.acting_s + point.updating_s) - (self.start.acting_s + self.start.updating_s)
+        if spent >= self.budget_s:
             raise _BudgetReached
 
 
@@ -409,15 +464,23 @@ def _deadline(seconds: float) -> Iterator[None]:
 
 def train_config(opts: BenchOptions, num_envs: int) -> Config:
     """The EB-CADRL training config (the paper's network, reward, batch 100, 100 updates per finished
-    episode, store-time labels) with ``num_envs`` training envs, a tiny imitation phase (one episode
-    per env, one epoch), no logger, logging after every finished episode, and validation/checkpoints
-    pushed out of reach."""
+    episode, store-time labels) with ``num_envs`` training envs, acting in ``opts.precision`` and
+    updating in ``opts.update_precision`` (compiled with ``opts.compile``), a tiny imitation phase (one
+    demonstration per env, one epoch; no fitting when ``opts.weights`` gives the network's start), no
+    logger, logging after every finished episode, and validation/checkpoints pushed out of reach.
+
+    The network's start sets the episodes' length and so the updates per env step: a network barely
+    fitted for one epoch collides within a few steps, a trained one (the authors') walks to its goal in
+    about 115 steps, as the paper's RL phase does after its 3000 demonstrations × 50 epochs."""
     cfg = Config()
     cfg.env.num_envs = num_envs
     cfg.policy.precision = opts.precision
+    cfg.algo.precision = opts.update_precision
+    cfg.algo.compile = opts.compile
+    cfg.model.init_from = opts.weights
     cfg.algo.labels = "store"
     cfg.algo.il_episodes = num_envs
-    cfg.algo.il_epochs = 1
+    cfg.algo.il_epochs = 0 if opts.weights else 1
     cfg.algo.episodes = 10**9
     cfg.trainer.device = str(opts.device)
     cfg.trainer.threads = opts.threads
@@ -446,39 +509,47 @@ def bench_updates(trainer, opts: BenchOptions) -> dict:
     held = fill_replay(trainer, opts.replay_fill)
     rate, info = time_rate(trainer._update, 1, opts)
     a = trainer.cfg.algo
-    return record("updates_per_s", a.batch_size, rate, "updates/s", opts, replay_size=held, labels=a.labels,
-                  **info)
+    return record("updates_per_s", a.batch_size, rate, "updates/s", opts, a.precision, compiled=a.compile,
+                  replay_size=held, labels=a.labels, **info)
 
 
 def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict:
     """Env-steps/s of ``Trainer.reinforcement`` (ε-greedy lookahead acting, storing TD-labelled
-    transitions, ``updates_per_episode`` updates per finished episode) for about ``train_seconds`` of
-    acting + updating. Value, acting and updating seconds are the loop's own ``perf/*`` figures at its
-    last report; the loop stops at the first report past the budget, so it may run one collector
-    batch (and that batch's updates) longer."""
-    probe = _BudgetProbe(opts.train_seconds)
+    transitions, ``updates_per_episode`` updates per finished episode) over a window of about
+    ``train_seconds`` of acting + updating, by the loop's own ``perf/*`` timers.
+
+    The window opens once ``num_envs`` episodes have finished (one per env on average): before that
+    only the shortest episodes (early collisions) have finished, and each brings its 100 updates, so
+    the updates per env step would be overstated. The loop stops at the first report past the budget,
+    so the window may last one collector batch (and that batch's updates) longer. ``steps_per_episode``
+    is the window's env steps per finished episode."""
+    cfg, c = trainer.cfg, trainer.counters
+    probe = _BudgetProbe(c, opts.train_seconds, warmup_episodes=c.episodes + cfg.env.num_envs)
     trainer.logger = probe
-    c = trainer.counters
-    updates0, t0 = c.updates, time.perf_counter()
-    limit = 3 * opts.train_seconds + 120
+    t0 = time.perf_counter()
+    limit = 3 * opts.train_seconds + 900  # a guard only: the warm-up takes one episode length
     try:
         with _deadline(limit):
             trainer.reinforcement()
     except (_BudgetReached, _DeadlinePassed):
         pass
     wall = time.perf_counter() - t0
-    last = probe.last
-    if "perf/env_steps_per_s" not in last:
+    start, end = probe.start, probe.end
+    if start is None or end is None:
         raise RuntimeError(
-            f"the training loop reported no perf/env_steps_per_s in {wall:.0f} s (Trainer.reinforcement "
-            "logs perf/acting_s, perf/updating_s, perf/env_steps_per_s: has its logging changed?)"
+            f"the training loop gave no measured window in {wall:.0f} s (Trainer.reinforcement logs "
+            "perf/acting_s and perf/updating_s after batches with finished episodes: has its logging "
+            "changed, or is the budget too short?)"
         )
-    acting, updating = last["perf/acting_s"], last["perf/updating_s"]
-    return record("train_env_steps_per_s", trainer.cfg.env.num_envs, last["perf/env_steps_per_s"],
-                  "env-steps/s", opts, trainer.cfg.policy.precision, acting_s=acting, updating_s=updating,
-                  env_steps=c.env_steps, episodes=c.episodes, updates=c.updates - updates0, wall_s=wall,
-                  imitation_s=imitation_s, updates_per_episode=trainer.cfg.algo.updates_per_episode,
-                  deadline_hit=wall >= limit)
+    acting, updating = end.acting_s - start.acting_s, end.updating_s - start.updating_s
+    steps, episodes = end.env_steps - start.env_steps, end.episodes - start.episodes
+    return record("train_env_steps_per_s", cfg.env.num_envs, steps / (acting + updating), "env-steps/s",
+                  opts, cfg.policy.precision, update_precision=cfg.algo.precision,
+                  compiled=cfg.algo.compile, acting_s=acting, updating_s=updating, env_steps=steps,
+                  episodes=episodes, steps_per_episode=steps / max(episodes, 1),
+                  updates=end.updates - start.updates, warmup_episodes=start.episodes, wall_s=wall,
+                  imitation_s=imitation_s, updates_per_episode=cfg.algo.updates_per_episode,
+                  weights=opts.weights or "random", deadline_hit=wall >= limit)
 
 
 def run_train(opts: BenchOptions) -> list[dict]:
@@ -491,7 +562,8 @@ def run_train(opts: BenchOptions) -> list[dict]:
             t0 = time.perf_counter()
             trainer.imitation()
             imitation_s = time.perf_counter() - t0
-            progress("train", f"B={num_envs}: imitation ({num_envs} episodes, 1 epoch): {imitation_s:.1f} s")
+            progress("train", f"B={num_envs}: imitation ({num_envs} episodes, "
+                              f"{trainer.cfg.algo.il_epochs} epoch): {imitation_s:.1f} s")
             if k == 0:
                 rec = bench_updates(trainer, opts)
                 progress("train", f"updates (batch {rec['batch']}): {rec['value']:.3g} updates/s "
@@ -502,7 +574,8 @@ def run_train(opts: BenchOptions) -> list[dict]:
             progress("train", f"B={num_envs}: training loop, ~{opts.train_seconds:g} s of acting + updating")
             rec = bench_training_loop(trainer, opts, imitation_s)
             progress("train", f"B={num_envs}: {rec['value']:.3g} env-steps/s (acting {rec['acting_s']:.1f} "
-                              f"s, updating {rec['updating_s']:.1f} s, {rec['episodes']} episodes)")
+                              f"s, updating {rec['updating_s']:.1f} s, {rec['episodes']} episodes of "
+                              f"{rec['steps_per_episode']:.0f} steps)")
             records.append(rec)
             del trainer
     return records
@@ -511,16 +584,20 @@ def run_train(opts: BenchOptions) -> list[dict]:
 # ------------------------------------------------------------------------------------------------ eval
 
 
-def bench_eval(num_envs: int, opts: BenchOptions) -> dict:
+def bench_eval(num_envs: int, opts: BenchOptions, compiled: bool = False) -> dict:
     """Env-steps/s of greedy evaluation (``evaluate_policy``: lookahead + env step + episode metrics)
     of the paper-size EB-CADRL network on the test split, ``num_envs × eval_rounds`` episodes on
-    ``num_envs`` envs. Env-steps count every simulated row step, as ``evaluate_policy`` does."""
+    ``num_envs`` envs. Env-steps count every simulated row step, as ``evaluate_policy`` does.
+    ``compiled``: as ``ebcadrl.evaluate policy.compile=true env.orca.compile=true`` runs it (the frozen
+    compiled network, the compiled ORCA step); their compilation is in the warm-up, not timed."""
     cfg = Config()
     cfg.policy.precision = opts.precision
-    cfg.model.init_from = opts.eval_weights
+    cfg.model.init_from = opts.weights
+    cfg.env.orca.compile = compiled
     env = make_env(cfg, split="test", num_envs=num_envs, device=opts.device)
     net = make_value_network(cfg, opts.device).eval()
-    lookahead = make_lookahead(cfg, net, env)
+    acting = FrozenValueNetwork(net, opts.precision) if compiled else net
+    lookahead = make_lookahead(cfg, acting, env)
     lookahead(env.reset())  # warm-up
     episodes = num_envs * opts.eval_rounds
     sync(opts.device)
@@ -529,18 +606,20 @@ def bench_eval(num_envs: int, opts: BenchOptions) -> dict:
     sync(opts.device)
     elapsed = time.perf_counter() - t0
     return record("eval_env_steps_per_s", num_envs, summary["env_steps"] / elapsed, "env-steps/s", opts,
-                  opts.precision, episodes=episodes, env_steps=summary["env_steps"], seconds=elapsed,
-                  weights=opts.eval_weights or "random", SR=summary["SR"])
+                  opts.precision, compiled=compiled, episodes=episodes, env_steps=summary["env_steps"],
+                  seconds=elapsed, weights=opts.weights or "random", SR=summary["SR"])
 
 
 def run_eval(opts: BenchOptions) -> list[dict]:
     """The ``eval`` section: one evaluation per entry of ``eval_envs``."""
     records = []
-    for num_envs in opts.eval_envs:
+    for num_envs, compiled in itertools.product(opts.eval_envs, (False, True) if opts.compile else (False,)):
         episodes = num_envs * opts.eval_rounds
-        progress("eval", f"B={num_envs}: {episodes} test episodes ({opts.precision}) ...")
-        rec = bench_eval(num_envs, opts)
-        progress("eval", f"B={num_envs}: {rec['value']:.3g} env-steps/s ({rec['seconds']:.1f} s)")
+        label = f"{opts.precision}{' compiled' if compiled else ''}"
+        progress("eval", f"B={num_envs}: {episodes} test episodes ({label}) ...")
+        rec = bench_eval(num_envs, opts, compiled)
+        progress("eval", f"B={num_envs}: {rec['value']:.3g} env-steps/s ({rec['seconds']:.1f} s, "
+                         f"SR {rec['SR']:.3f})")
         records.append(rec)
     return records
 
@@ -565,8 +644,10 @@ def add_serial_ratios(records: list[dict]) -> None:
 
 def _note(rec: dict) -> str:
     """The table's free-text column for the extras worth reading at a glance."""
-    if rec["name"].startswith(("lookahead", "matmul")) and rec.get("compiled"):
+    if rec["name"].startswith(("lookahead", "matmul", "eval")) and rec.get("compiled"):
         return "compiled, frozen weights; " + _plain_note(rec)
+    if rec["name"] in ("updates_per_s", "train_env_steps_per_s") and rec.get("compiled"):
+        return "compiled updates; " + _plain_note(rec)
     return _plain_note(rec)
 
 
@@ -581,8 +662,9 @@ def _plain_note(rec: dict) -> str:
     if "reset_fraction" in rec:
         return f"{rec['reset_fraction']:.1%} of rows reset per step"
     if "acting_s" in rec:
-        return (f"acting {rec['acting_s']:.1f} s, updating {rec['updating_s']:.1f} s, "
-                f"{rec['episodes']} episodes, {rec['updates']} updates")
+        return (f"acting {rec['acting_s']:.1f} s, updating {rec['updating_s']:.1f} s "
+                f"({rec['update_precision']}), {rec['episodes']} episodes of {rec['steps_per_episode']:.0f} "
+                f"steps, {rec['updates']} updates, weights {rec['weights']}")
     if "replay_size" in rec:
         return f"replay {rec['replay_size']}, labels={rec['labels']}"
     if "episodes" in rec:
@@ -636,6 +718,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, help="timed repeats per measurement, median reported (default 3)")
     p.add_argument("--precision", choices=PRECISIONS, default="float32",
                    help="acting precision in train and eval (lookahead always measures both)")
+    p.add_argument("--update-precision", choices=PRECISIONS, default="float32",
+                   help="precision of the SGD updates in train (algo.precision; bfloat16 = autocast)")
     p.add_argument("--train-envs", type=_int_list, metavar="B,...",
                    help="training envs per training-loop run (default 64,1; quick 2)")
     p.add_argument("--train-seconds", type=float,
@@ -646,11 +730,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluation envs (default 1,100; quick 2)")
     p.add_argument("--compile", action="store_true",
                    help="also time the compiled variants: sim, ORCA with orca_velocities(compile=True); "
-                        "lookahead, the frozen compiled network of policy.compile (a minute or more to "
-                        "compile per batch size and precision)")
+                        "lookahead and eval, policy.compile (the frozen compiled network, compiled features; "
+                        "eval also compiles ORCA); train: only the compiled updates (algo.compile)")
     p.add_argument("--eval-rounds", type=int, default=1, help="test episodes per eval env (default 1)")
-    p.add_argument("--eval-weights", metavar="PATH",
-                   help="value-network checkpoint for eval (ours or the authors'); default random init")
+    p.add_argument("--weights", metavar="PATH",
+                   help="value-network checkpoint (ours or the authors') for train and eval: the start of "
+                        "the training loop (no imitation fit) and the evaluated policy; default random init")
+    p.add_argument("--append", action="store_true",
+                   help="with --json: keep the records already in OUT and add these (e.g. a --threads 2 run)")
     return p
 
 
@@ -689,12 +776,13 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         repeats=args.repeats or (1 if q else 3),
         warmup=1,
         precision=args.precision,
+        update_precision=args.update_precision,
         train_envs=args.train_envs or ((2,) if q else (64, 1)),
         train_seconds=args.train_seconds or (2.0 if q else 30.0),
         replay_fill=args.replay_fill or (2000 if q else 100_000),
         eval_envs=args.eval_envs or ((2,) if q else (1, 100)),
         eval_rounds=args.eval_rounds,
-        eval_weights=args.eval_weights,
+        weights=args.weights,
         compile=args.compile,
     )
 
@@ -714,6 +802,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     sections = SECTIONS if args.section == "all" else (args.section,)
     device_name = torch.cuda.get_device_name(opts.device) if opts.device.type == "cuda" else "cpu"
     records: list[dict] = []
+    kept: list[dict] = []
+    if args.append and args.json is not None and args.json.is_file():
+        kept = json.loads(args.json.read_text())
+        if not isinstance(kept, list):
+            parser.error(f"--append: {args.json} does not hold a JSON list of records")
     try:
         for section in sections:
             new = RUNNERS[section](opts)
@@ -722,7 +815,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(format_table(f"\n== {section} ({device_name}, {opts.threads} thread"
                                f"{'s' if opts.threads > 1 else ''}) ==", new), flush=True)
             if args.json is not None:  # after every section, so a long run keeps what it measured
-                args.json.write_text(json.dumps(records, indent=2, allow_nan=True))
+                write_text_atomic(json.dumps(kept + records, indent=2, allow_nan=True), args.json)
     finally:
         torch.set_num_threads(old_threads)
     return 0
