@@ -18,11 +18,15 @@ import copy
 
 import torch
 from torch import nn
+from torch._dynamo import config as dynamo_config
 from torch._inductor import config as inductor_config
 
 __all__ = ["FrozenValueNetwork"]
 
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+# Every FrozenValueNetwork compiles the same code, so all instances of a process share dynamo's limit on
+# graphs per code object (8 by default): two precisions at three batch sizes already need 12.
+_GRAPHS_PER_PROCESS = 64
 
 
 class _CastInputs(nn.Module):
@@ -65,13 +69,15 @@ class FrozenValueNetwork(nn.Module):
         self.network = frozen
         self._compiled = torch.compile(_CastInputs(frozen, self.dtype), dynamic=False)
 
-    def _freezing(self) -> contextlib.AbstractContextManager:
-        # Inductor reads `freezing` from its global config when a graph is compiled (on a call with a new
-        # shape); `torch.compile(options={"freezing": True})` does not reach that check (torch 2.13), so
-        # the weights would stay graph inputs and nothing would be packed or fused.
+    def _compile_settings(self) -> contextlib.ExitStack:
+        stack = contextlib.ExitStack()
+        stack.enter_context(dynamo_config.patch(recompile_limit=_GRAPHS_PER_PROCESS))
         if self.dtype == torch.bfloat16:
-            return inductor_config.patch(freezing=True)
-        return contextlib.nullcontext()
+            # Inductor reads `freezing` from its global config when a graph is compiled (on a call with
+            # a new shape); `torch.compile(options={"freezing": True})` does not reach that check (torch
+            # 2.13), so the weights would stay graph inputs and nothing would be packed or fused.
+            stack.enter_context(inductor_config.patch(freezing=True))
+        return stack
 
     def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
         if torch.is_grad_enabled():
@@ -81,6 +87,6 @@ class FrozenValueNetwork(nn.Module):
         if x.shape[0] == 0:
             return features.new_zeros(*lead, 1, dtype=torch.float32)
         step = max(1, self.chunk_rows // max(n, 1))
-        with self._freezing():
+        with self._compile_settings():
             values = [self._compiled(x[i : i + step], mask[i : i + step]) for i in range(0, x.shape[0], step)]
         return torch.cat(values).reshape(*lead, 1).float()
