@@ -589,7 +589,8 @@ def bench_eval(num_envs: int, opts: BenchOptions, compiled: bool = False) -> dic
     of the paper-size EB-CADRL network on the test split, ``num_envs × eval_rounds`` episodes on
     ``num_envs`` envs. Env-steps count every simulated row step, as ``evaluate_policy`` does.
     ``compiled``: as ``ebcadrl.evaluate policy.compile=true env.orca.compile=true`` runs it (the frozen
-    compiled network, the compiled ORCA step); their compilation is in the warm-up, not timed."""
+    compiled network, the compiled ORCA step), after one untimed round of ``num_envs`` episodes in which
+    every graph gets compiled."""
     cfg = Config()
     cfg.policy.precision = opts.precision
     cfg.model.init_from = opts.weights
@@ -598,11 +599,15 @@ def bench_eval(num_envs: int, opts: BenchOptions, compiled: bool = False) -> dic
     net = make_value_network(cfg, opts.device).eval()
     acting = FrozenValueNetwork(net, opts.precision) if compiled else net
     lookahead = make_lookahead(cfg, acting, env)
-    lookahead(env.reset())  # warm-up
     episodes = num_envs * opts.eval_rounds
+    discount = discount_of(cfg)
+    if compiled:  # an untimed round first: the graphs compile when first needed (LP3's stages mid-episode)
+        evaluate_policy(env, lookahead, num_envs, discount=discount, progress=False)
+    else:
+        lookahead(env.reset())  # warm-up
     sync(opts.device)
     t0 = time.perf_counter()
-    _, summary = evaluate_policy(env, lookahead, episodes, discount=discount_of(cfg), progress=False)
+    _, summary = evaluate_policy(env, lookahead, episodes, discount=discount, progress=False)
     sync(opts.device)
     elapsed = time.perf_counter() - t0
     return record("eval_env_steps_per_s", num_envs, summary["env_steps"] / elapsed, "env-steps/s", opts,
