@@ -470,8 +470,9 @@ def train_config(opts: BenchOptions, num_envs: int) -> Config:
     logger, logging after every finished episode, and validation/checkpoints pushed out of reach.
 
     The network's start sets the episodes' length and so the updates per env step: a network barely
-    fitted for one epoch collides within a few steps, a trained one (the authors') walks to its goal in
-    about 115 steps, as the paper's RL phase does after its 3000 demonstrations × 50 epochs."""
+    fitted for one epoch collides within a few steps; a trained one (the authors') walks to its goal in
+    about 115 steps when greedy and lasts about 50 steps under the loop's starting ε of 0.5, as the
+    paper's RL phase does after its 3000 demonstrations × 50 epochs."""
     cfg = Config()
     cfg.env.num_envs = num_envs
     cfg.policy.precision = opts.precision
