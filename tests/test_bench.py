@@ -101,6 +101,7 @@ def test_train_quick(tmp_path):
     assert loop["weights"] == "random" and loop["precision"] == loop["update_precision"] == "float32"
 
 
+@pytest.mark.slow  # ~15 s of bfloat16 updates on the paper-size network: opt-in, to keep the suite short
 def test_train_from_trained_weights_in_bfloat16(tmp_path, ebcadrl_reference):
     """``--weights`` starts the loop from the authors' network (no imitation fit), ``--update-precision``
     sets the updates' autocast; both are recorded."""

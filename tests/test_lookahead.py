@@ -246,7 +246,8 @@ def test_bfloat16_close_to_float32(recorded, recorded_lookahead):
     assert (choice == f32.argmax(-1)).float().mean() >= 0.25
 
 
-@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+# bfloat16 compiles a frozen graph, never cached on disk (~30 s cold on CI): opt-in, to keep the suite short.
+@pytest.mark.parametrize("precision", ["float32", pytest.param("bfloat16", marks=pytest.mark.slow)])
 def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_lookahead, precision):
     """``policy.compile`` (``FrozenValueNetwork``: torch.compile in chunks of joint states, bfloat16
     with frozen weights; compiled features) on the recorded states: float32 keeps the eager tolerances
