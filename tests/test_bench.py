@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from ebcadrl.bench import main, sarl_flops, sarl_layer_shapes
+from ebcadrl.bench import build_parser, main, options_from_args, sarl_flops, sarl_layer_shapes, train_config
 from ebcadrl.models import SARL
 
 FIELDS = ("name", "batch", "value", "unit", "device", "precision")
@@ -89,7 +89,7 @@ def test_lookahead_quick(tmp_path):
 
 
 def test_train_quick(tmp_path):
-    records = run_main(tmp_path, "train", "--quick")
+    records = run_main(tmp_path, "train", "--quick", "--epsilon", "0.2")
     check_records(records, {"updates_per_s", "train_env_steps_per_s"})
     updates = next(r for r in records if r["name"] == "updates_per_s")
     assert updates["batch"] == 100 and updates["labels"] == "store" and updates["replay_size"] == 2000
@@ -99,6 +99,23 @@ def test_train_quick(tmp_path):
     assert loop["value"] == pytest.approx(loop["env_steps"] / (loop["acting_s"] + loop["updating_s"]))
     assert loop["steps_per_episode"] == pytest.approx(loop["env_steps"] / loop["episodes"])
     assert loop["weights"] == "random" and loop["precision"] == loop["update_precision"] == "float32"
+    assert loop["epsilon"] == pytest.approx(0.2)  # --epsilon fixes the loop's exploration rate
+
+
+def test_train_config_follows_the_schedule_unless_epsilon_is_given():
+    default = options_from_args(build_parser().parse_args(["train"]))
+    cfg = train_config(default, num_envs=4)
+    assert (cfg.algo.eps_start, cfg.algo.eps_end) == (0.5, 0.05)  # the paper's schedule
+    late = options_from_args(build_parser().parse_args(["train", "--epsilon", "0.05"]))
+    fixed = train_config(late, num_envs=4)
+    assert (fixed.algo.eps_start, fixed.algo.eps_end) == (0.05, 0.05)
+
+
+def test_epsilon_outside_0_1_is_a_clear_error(capsys):
+    with pytest.raises(SystemExit) as err:
+        main(["train", "--epsilon", "1.5"])
+    assert err.value.code == 2
+    assert "--epsilon must be in [0, 1]" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # ~15 s of bfloat16 updates on the paper-size network: opt-in, to keep the suite short

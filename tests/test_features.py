@@ -7,12 +7,15 @@ import math
 
 import pytest
 import torch
+from hypothesis import given
+from hypothesis import strategies as st
 
 from ebcadrl.models.features import (
     ENTITY_FEATURES,
     ROBOT_FEATURES,
     TYPED_ENTITY_FEATURES,
     robot_centric_features,
+    state_chunks,
 )
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, EntityType
 
@@ -174,3 +177,15 @@ def test_cuda_matches_cpu():
     gpu = robot_centric_features(**{k: v.cuda() for k, v in inputs.items()})
     assert gpu.device.type == "cuda" and gpu.dtype == torch.float32
     torch.testing.assert_close(gpu.cpu(), cpu, atol=1e-5, rtol=0)
+
+
+@given(states=st.integers(0, 500), chunk_rows=st.integers(1, 5000), entities=st.integers(0, 40))
+def test_state_chunks_cover_every_state_once_in_whole_states(states, chunk_rows, entities):
+    """The chunks tile 0..states in order; every chunk but the last holds max(1, chunk_rows //
+    entities) whole states, so no chunk exceeds chunk_rows entity rows unless one state alone does."""
+    chunks = state_chunks(states, chunk_rows, entities)
+    covered = [i for c in chunks for i in range(c.start, c.stop)]
+    assert covered == list(range(states))
+    step = max(1, chunk_rows // max(entities, 1))
+    assert all(c.stop - c.start == step for c in chunks[:-1])
+    assert all(0 < c.stop - c.start <= step for c in chunks)

@@ -96,9 +96,11 @@ def data_final_position(data):
     return torch.tensor(data["steps"][-1]["position"], dtype=torch.float32)
 
 
+@pytest.mark.slow  # ~2 min of compiling on a cold Inductor cache; the crowd test covers the env's path
 def test_compiled_step_gives_the_same_bits(orca_reference):
     """``compile=True`` (the step through torch.compile) changes no bit: RVO2's 27-entity scene for 40
-    free steps (per-agent parameters, static discs with half responsibility)."""
+    free steps (per-agent parameters, static discs with half responsibility), a graph variant of its own
+    (the env passes scalar parameters)."""
     data, s = _load(orca_reference, "square_crossing_24_static_3")
     dt = data["timeStep"]
     p, v = s["position"].clone(), s["velocity"].clone()

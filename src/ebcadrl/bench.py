@@ -43,6 +43,7 @@ import torch
 
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config
+from ebcadrl.models.features import state_chunks
 from ebcadrl.models.frozen import FrozenValueNetwork
 from ebcadrl.models.sarl import SARL
 from ebcadrl.sim.orca_bench import benchmark_orca
@@ -77,6 +78,7 @@ class BenchOptions:
     eval_envs: tuple[int, ...]
     eval_rounds: int  # episodes per env row in eval
     weights: str | None  # value-network checkpoint of the train and eval sections (None: random init)
+    epsilon: float | None = None  # the training loop's fixed exploration rate (None: the schedule's start)
     compile: bool = False  # also time the compiled variants (the ORCA step, the frozen network)
 
     def section_batches(self, section: str) -> tuple[int, ...]:
@@ -240,8 +242,7 @@ def sarl_layer_shapes(net: SARL, states: int, entities: int) -> list[tuple[int, 
     global state) once per state on g_m, ψ_α's other layers, ψ_h (mlp2); then f_v (mlp3) once on all
     states. Absent entity slots are computed like present ones, so they count.
     """
-    step = max(1, net.chunk_rows // max(entities, 1))
-    chunks = [step] * (states // step) + ([states % step] if states % step else [])
+    chunks = [c.stop - c.start for c in state_chunks(states, net.chunk_rows, entities)]
     g_dim = net.mlp1[-1].out_features
     a0 = net.attention[0]
     shapes: list[tuple[int, int, int]] = []
@@ -472,7 +473,8 @@ def train_config(opts: BenchOptions, num_envs: int) -> Config:
     The network's start sets the episodes' length and so the updates per env step: a network barely
     fitted for one epoch collides within a few steps; a trained one (the authors') walks to its goal in
     about 115 steps when greedy and lasts about 50 steps under the loop's starting ε of 0.5, as the
-    paper's RL phase does after its 3000 demonstrations × 50 epochs."""
+    paper's RL phase does after its 3000 demonstrations × 50 epochs. ``opts.epsilon`` fixes ε instead
+    (e.g. 0.05, the schedule's end, where the paper's run spends its second 25,000 episodes)."""
     cfg = Config()
     cfg.env.num_envs = num_envs
     cfg.policy.precision = opts.precision
@@ -482,6 +484,8 @@ def train_config(opts: BenchOptions, num_envs: int) -> Config:
     cfg.algo.labels = "store"
     cfg.algo.il_episodes = num_envs
     cfg.algo.il_epochs = 0 if opts.weights else 1
+    if opts.epsilon is not None:
+        cfg.algo.eps_start = cfg.algo.eps_end = opts.epsilon
     cfg.algo.episodes = 10**9
     cfg.trainer.device = str(opts.device)
     cfg.trainer.threads = opts.threads
@@ -550,7 +554,8 @@ def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict
                   episodes=episodes, steps_per_episode=steps / max(episodes, 1),
                   updates=end.updates - start.updates, warmup_episodes=start.episodes, wall_s=wall,
                   imitation_s=imitation_s, updates_per_episode=cfg.algo.updates_per_episode,
-                  weights=opts.weights or "random", deadline_hit=wall >= limit)
+                  weights=opts.weights or "random", epsilon=float(trainer.egreedy.eps),
+                  deadline_hit=wall >= limit)
 
 
 def run_train(opts: BenchOptions) -> list[dict]:
@@ -670,7 +675,7 @@ def _plain_note(rec: dict) -> str:
     if "acting_s" in rec:
         return (f"acting {rec['acting_s']:.1f} s, updating {rec['updating_s']:.1f} s "
                 f"({rec['update_precision']}), {rec['episodes']} episodes of {rec['steps_per_episode']:.0f} "
-                f"steps, {rec['updates']} updates, weights {rec['weights']}")
+                f"steps at ε {rec['epsilon']:.2f}, {rec['updates']} updates, weights {rec['weights']}")
     if "replay_size" in rec:
         return f"replay {rec['replay_size']}, labels={rec['labels']}"
     if "episodes" in rec:
@@ -742,6 +747,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", metavar="PATH",
                    help="value-network checkpoint (ours or the authors') for train and eval: the start of "
                         "the training loop (no imitation fit) and the evaluated policy; default random init")
+    p.add_argument("--epsilon", type=float,
+                   help="train: a fixed exploration rate for the training loop (default: the schedule, "
+                        "which starts at algo.eps_start = 0.5); 0.05 is the schedule's end")
     p.add_argument("--append", action="store_true",
                    help="with --json: keep the records already in OUT and add these (e.g. a --threads 2 run)")
     return p
@@ -773,6 +781,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
     for flag, value in (("--seconds", args.seconds), ("--train-seconds", args.train_seconds)):
         if value is not None and value <= 0:
             raise ValueError(f"{flag} must be positive, got {value}")
+    if args.epsilon is not None and not 0.0 <= args.epsilon <= 1.0:
+        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
     return BenchOptions(
         device=resolve_bench_device(args.device),
         threads=args.threads,
@@ -789,6 +799,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         eval_envs=args.eval_envs or ((2,) if q else (1, 100)),
         eval_rounds=args.eval_rounds,
         weights=args.weights,
+        epsilon=args.epsilon,
         compile=args.compile,
     )
 

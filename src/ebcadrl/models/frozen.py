@@ -21,6 +21,8 @@ from torch import nn
 from torch._dynamo import config as dynamo_config
 from torch._inductor import config as inductor_config
 
+from ebcadrl.models.features import state_chunks
+
 __all__ = ["FrozenValueNetwork"]
 
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
@@ -86,7 +88,6 @@ class FrozenValueNetwork(nn.Module):
         x, mask = features.reshape(-1, n, f), present.reshape(-1, n)
         if x.shape[0] == 0:
             return features.new_zeros(*lead, 1, dtype=torch.float32)
-        step = max(1, self.chunk_rows // max(n, 1))
         with self._compile_settings():
-            values = [self._compiled(x[i : i + step], mask[i : i + step]) for i in range(0, x.shape[0], step)]
+            values = [self._compiled(x[c], mask[c]) for c in state_chunks(x.shape[0], self.chunk_rows, n)]
         return torch.cat(values).reshape(*lead, 1).float()

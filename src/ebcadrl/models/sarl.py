@@ -25,6 +25,7 @@ from ebcadrl.models.features import (
     TYPED_ENTITY_FEATURES,
     flatten_rows,
     robot_state,
+    state_chunks,
     zero_absent,
 )
 
@@ -102,14 +103,13 @@ class SARL(nn.Module):
         ``[..., N]`` (0 for absent entities, rows sum to 1 when any entity is present)."""
         x, mask, lead = flatten_rows(features, present, self.input_dim, "SARL")
         e, n, _ = x.shape
-        # Large inputs (a lookahead over many envs) are cut into chunks of whole joint states so the
-        # [rows, 300] intermediates stay in cache: 1.5x faster at 256 × 81 joint states. Same
-        # function; only the last float bit may differ from a single pass.
-        step = max(1, self.chunk_rows // max(n, 1))
-        if e <= step:
+        # Large inputs (a lookahead over many envs) run in chunks of whole joint states: 1.5x faster
+        # at 256 × 81 joint states. Same function; only the last float bit may differ from one pass.
+        chunks = state_chunks(e, self.chunk_rows, n)
+        if len(chunks) <= 1:
             crowd, weights = self._crowd(x, mask)
         else:
-            parts = [self._crowd(x[i : i + step], mask[i : i + step]) for i in range(0, e, step)]
+            parts = [self._crowd(x[c], mask[c]) for c in chunks]
             crowd = torch.cat([c for c, _ in parts])
             weights = torch.cat([w for _, w in parts])
 
