@@ -734,7 +734,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train-envs", type=_int_list, metavar="B,...",
                    help="training envs per training-loop run (default 64,1; quick 2)")
     p.add_argument("--train-seconds", type=float,
-                   help="time budget of each training-loop run, acting + updating (default 30, quick 2)")
+                   help="time budget of each training-loop run, acting + updating (default 120, quick 2): "
+                        "each finished episode brings its 100 updates, so a window must hold many episodes "
+                        "(60 s held ~20 and read 24.6 env steps/s where 180 s read 29.5)")
     p.add_argument("--replay-fill", type=int,
                    help="replay transitions while timing updates (default 100000 = capacity; quick 2000)")
     p.add_argument("--eval-envs", type=_int_list, metavar="B,...",
@@ -794,7 +796,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         precision=args.precision,
         update_precision=args.update_precision,
         train_envs=args.train_envs or ((2,) if q else (64, 1)),
-        train_seconds=args.train_seconds or (2.0 if q else 30.0),
+        train_seconds=args.train_seconds or (2.0 if q else 120.0),
         replay_fill=args.replay_fill or (2000 if q else 100_000),
         eval_envs=args.eval_envs or ((2,) if q else (1, 100)),
         eval_rounds=args.eval_rounds,
