@@ -103,8 +103,8 @@ def flatten_rows(
 
 def state_chunks(num_states: int, chunk_rows: int, entities: int) -> list[slice]:
     """Consecutive slices of ``num_states`` joint states, each of ``max(1, chunk_rows // entities)``
-    whole states (at most ``chunk_rows`` entity rows, ``entities`` slots per state), the last one
-    shorter; one slice when everything fits, none for 0 states. The value networks run large inputs
+    whole states (at most ``chunk_rows`` entity rows, ``entities`` slots per state) except a shorter
+    last one; one slice when everything fits, none for 0 states. The value networks run large inputs
     chunk by chunk so that the ``[rows, width]`` intermediates stay in cache."""
     step = max(1, int(chunk_rows) // max(int(entities), 1))
     return [slice(i, min(i + step, num_states)) for i in range(0, num_states, step)]
