@@ -111,7 +111,9 @@ class Trainer:
         self._update_autocast = cfg.algo.precision == "bfloat16"
         self._loss_value = self._loss_value_eager
         if cfg.algo.compile:
-            self._loss_value = torch.compile(self._loss_value_eager)
+            # Replay batches all have one shape; a static graph stays static (dynamo turns a graph
+            # dynamic when it sees a second shape, and the dynamic one ran 1.4x slower here).
+            self._loss_value = torch.compile(self._loss_value_eager, dynamic=False)
 
     # ------------------------------------------------------------------ paths
     @property
