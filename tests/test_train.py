@@ -277,3 +277,22 @@ def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
     assert torch.isclose(compiled, eager, rtol=1e-5), (compiled, eager)
     for g_compiled, g_eager in zip(compiled_grads, eager_grads, strict=True):
         torch.testing.assert_close(g_compiled, g_eager, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("labels", ["store", "sample"])
+def test_replay_holds_only_what_the_loss_reads(labels, tmp_path):
+    """Demonstrations and RL transitions enter the replay buffer with exactly the loss's entries:
+    store-time labels keep (features, present, value_target) and drop the next state; sample-time
+    labels keep the next state, its reward and terminated flag, and no stored label."""
+    from ebcadrl.training.builders import build_trainer
+
+    trainer = build_trainer(compose_cfg("+experiment=smoke", f"algo.labels={labels}", "algo.episodes=4"),
+                            tmp_path)
+    trainer.imitation()
+    after_imitation = len(trainer.replay)
+    trainer.reinforcement()
+    assert len(trainer.replay) > after_imitation  # RL transitions were stored too
+    stored = set(trainer.replay.storage[: len(trainer.replay)].keys(include_nested=True, leaves_only=True))
+    stored.discard("index")  # the buffer's own bookkeeping (TensorDictReplayBuffer writes it)
+    assert stored == set(trainer.loss.in_keys)
+    assert any(isinstance(k, tuple) and k[0] == "next" for k in stored) == (labels == "sample")

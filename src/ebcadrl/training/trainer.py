@@ -191,10 +191,7 @@ class Trainer:
             batch_size=a.batch_size,
             progress=self.cfg.trainer.progress,
         )
-        demonstrations = data[-a.replay_capacity :]
-        if a.labels == "sample":  # RL transitions carry no stored label in this mode
-            demonstrations = demonstrations.exclude("value_target")
-        self.replay.extend(demonstrations.to(self.replay.storage.device))
+        self._store(data[-a.replay_capacity :])
         with warnings.catch_warnings():  # HardUpdate warns on a second init_; the copy is what we want
             warnings.simplefilter("ignore", UserWarning)
             self.target_updater.init_()
@@ -307,7 +304,7 @@ class Trainer:
                 transitions = transitions_from_step(rollout.reshape(-1), self.entity_type)
                 if a.labels == "store":
                     transitions["value_target"] = self.loss.td_targets(transitions)
-                self.replay.extend(transitions)
+                self._store(transitions)
                 records = tracker.update_rollout(rollout)
                 c.env_steps += rollout.numel()
                 session_steps += rollout.numel()
@@ -353,6 +350,13 @@ class Trainer:
         row["perf/acting_s"], row["perf/updating_s"] = acting_s, updating_s
         log_scalars(self.logger, row, step=c.episodes)
         self._append_csv(self.run_dir / "metrics" / "train.csv", {"episode": c.episodes, **row})
+
+    def _store(self, transitions: TensorDictBase) -> None:
+        """Add ``transitions [M]`` to the replay buffer, keeping only the entries the loss reads
+        (``loss.in_keys``): with store-time labels the next state has served its purpose once the label
+        is computed, and dropping it halves the buffer (about 184 MB at the paper's 100,000
+        transitions of 27 entities) and the bytes each sampled batch gathers."""
+        self.replay.extend(transitions.select(*self.loss.in_keys).to(self.replay.storage.device))
 
     def _loss_value_eager(self, batch: TensorDictBase) -> torch.Tensor:
         """The V-learning loss of a replay batch (scalar), in ``algo.precision``; compiled as a whole
