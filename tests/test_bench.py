@@ -109,6 +109,9 @@ def test_train_config_follows_the_schedule_unless_epsilon_is_given():
     late = options_from_args(build_parser().parse_args(["train", "--epsilon", "0.05"]))
     fixed = train_config(late, num_envs=4)
     assert (fixed.algo.eps_start, fixed.algo.eps_end) == (0.05, 0.05)
+    assert not (cfg.algo.compile or cfg.policy.compile)
+    compiled = train_config(options_from_args(build_parser().parse_args(["train", "--compile"])), num_envs=4)
+    assert compiled.algo.compile and compiled.policy.compile  # --compile: the updates and the acting
 
 
 def test_epsilon_outside_0_1_is_a_clear_error(capsys):

@@ -14,7 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import EGreedyModule
 
 from ebcadrl.models import SARL, load_release_checkpoint, robot_centric_features
-from ebcadrl.models.frozen import FrozenValueNetwork
+from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
 from ebcadrl.policy.actions import holonomic_actions
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
@@ -270,6 +270,31 @@ def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_looka
         assert regret.max() <= 0.01
     with pytest.raises(RuntimeError, match="inference"):
         frozen(torch.zeros(1, 1, 17), torch.ones(1, 1, dtype=torch.bool))
+
+
+def test_compiled_live_network_follows_weight_updates(recorded, recorded_lookahead):
+    """``policy.compile`` in training (``CompiledValueNetwork``: the live network compiled in chunks,
+    float32) values the recorded states like eager (VALUE_TOL, the recorded actions), and after an
+    in-place change of the weights (what an SGD step or ``load_state_dict`` does) it gives the eager
+    values of the new weights without being rebuilt."""
+    import copy
+
+    net = copy.deepcopy(recorded["net"])
+    live = CompiledValueNetwork(net, "float32")
+    assert live.network is net and live.entity_type == net.entity_type
+    policy, eager = make_policy(live, compile_features=True), make_policy(net)
+    with torch.no_grad():
+        _, before, value = policy.candidate_values(recorded["obs"])
+        assert (before - recorded_lookahead["next_value"]).abs().max() <= VALUE_TOL
+        assert (value.argmax(-1) == recorded_lookahead["value"].argmax(-1)).float().mean() >= 0.95
+        for p in net.mlp3.parameters():
+            p.mul_(0.5)
+        _, after, _ = policy.candidate_values(recorded["obs"])
+        _, expected, _ = eager.candidate_values(recorded["obs"])
+    assert (after - before).abs().max() > 0.1  # the halved head moved the values ...
+    assert (after - expected).abs().max() <= VALUE_TOL  # ... exactly as eager with the new weights
+    with pytest.raises(RuntimeError, match="inference"):
+        live(torch.zeros(1, 1, 17), torch.ones(1, 1, dtype=torch.bool))
 
 
 # ------------------------------------------------------------------------------ random states

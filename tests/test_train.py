@@ -296,3 +296,27 @@ def test_replay_holds_only_what_the_loss_reads(labels, tmp_path):
     stored.discard("index")  # the buffer's own bookkeeping (TensorDictReplayBuffer writes it)
     assert stored == set(trainer.loss.in_keys)
     assert any(isinstance(k, tuple) and k[0] == "next" for k in stored) == (labels == "sample")
+
+
+def test_training_acts_through_the_compiled_live_network(tmp_path):
+    """``policy.compile=true`` in training: the lookahead acts and validates through a compiled network
+    that wraps the trained one, so after RL updates it still scores candidates as the eager network
+    with the current weights does."""
+    from ebcadrl.models.compiled import CompiledValueNetwork
+    from ebcadrl.training.builders import build_trainer, make_lookahead
+
+    cfg = compose_cfg("+experiment=smoke", "policy.compile=true", "algo.episodes=4")
+    trainer = build_trainer(cfg, tmp_path)
+    acting = trainer.lookahead.value_network
+    assert isinstance(acting, CompiledValueNetwork) and acting.network is trainer.value_network
+    trainer.imitation()
+    start = [p.detach().clone() for p in trainer.value_network.parameters()]
+    trainer.reinforcement()
+    assert trainer.counters.updates > 0
+    assert any(not torch.equal(a, p) for a, p in zip(start, trainer.value_network.parameters(), strict=True))
+    obs = trainer.val_env.reset()
+    eager = make_lookahead(cfg, trainer.value_network, trainer.val_env)
+    with torch.no_grad():
+        compiled_value = trainer.lookahead.candidate_values(obs)[2]
+        eager_value = eager.candidate_values(obs)[2]
+    torch.testing.assert_close(compiled_value, eager_value, rtol=1e-5, atol=1e-5)

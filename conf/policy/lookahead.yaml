@@ -2,4 +2,4 @@
 human_model: oracle
 precision: float32
 bootstrap_terminal: true
-compile: false  # ebcadrl.evaluate only: a compiled copy of the network with frozen weights
+compile: false  # compiled value network: evaluate freezes a copy's weights; training compiles the live network

@@ -14,7 +14,7 @@ Sections (each prints a table and adds records to ``--json``):
 * ``eval``: env-steps/s of greedy evaluation (``evaluate_policy``) on the test split.
 
 ``--compile`` adds the compiled variants (ORCA, ``policy.compile``) beside the eager ones and makes the
-train section's updates compiled (``algo.compile``).
+train section's updates and acting compiled (``algo.compile``, ``policy.compile``).
 
 Every record is ``{"name", "batch", "value", "unit", "device", "precision", ...extras}``; ``vs_b1`` is
 the value divided by the B = 1 (serial) value of the same measurement when that was run too. Rates are
@@ -44,7 +44,7 @@ import torch
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config
 from ebcadrl.models.features import state_chunks
-from ebcadrl.models.frozen import FrozenValueNetwork
+from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.sarl import SARL
 from ebcadrl.sim.orca_bench import benchmark_orca
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
@@ -466,7 +466,7 @@ def _deadline(seconds: float) -> Iterator[None]:
 def train_config(opts: BenchOptions, num_envs: int) -> Config:
     """The EB-CADRL training config (the paper's network, reward, batch 100, 100 updates per finished
     episode, store-time labels) with ``num_envs`` training envs, acting in ``opts.precision`` and
-    updating in ``opts.update_precision`` (compiled with ``opts.compile``), a tiny imitation phase (one
+    updating in ``opts.update_precision`` (both compiled with ``opts.compile``), a tiny imitation phase (one
     demonstration per env, one epoch; no fitting when ``opts.weights`` gives the network's start), no
     logger, logging after every finished episode, and validation/checkpoints pushed out of reach.
 
@@ -480,6 +480,7 @@ def train_config(opts: BenchOptions, num_envs: int) -> Config:
     cfg.policy.precision = opts.precision
     cfg.algo.precision = opts.update_precision
     cfg.algo.compile = opts.compile
+    cfg.policy.compile = opts.compile
     cfg.model.init_from = opts.weights
     cfg.algo.labels = "store"
     cfg.algo.il_episodes = num_envs
@@ -550,7 +551,7 @@ def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict
     steps, episodes = end.env_steps - start.env_steps, end.episodes - start.episodes
     return record("train_env_steps_per_s", cfg.env.num_envs, steps / (acting + updating), "env-steps/s",
                   opts, cfg.policy.precision, update_precision=cfg.algo.precision,
-                  compiled=cfg.algo.compile, acting_s=acting, updating_s=updating, env_steps=steps,
+                  compiled=cfg.algo.compile, compiled_acting=cfg.policy.compile, acting_s=acting, updating_s=updating, env_steps=steps,
                   episodes=episodes, steps_per_episode=steps / max(episodes, 1),
                   updates=end.updates - start.updates, warmup_episodes=start.episodes, wall_s=wall,
                   imitation_s=imitation_s, updates_per_episode=cfg.algo.updates_per_episode,
@@ -657,6 +658,8 @@ def _note(rec: dict) -> str:
     """The table's free-text column for the extras worth reading at a glance."""
     if rec["name"].startswith(("lookahead", "matmul", "eval")) and rec.get("compiled"):
         return "compiled, frozen weights; " + _plain_note(rec)
+    if rec["name"] == "train_env_steps_per_s" and rec.get("compiled_acting"):
+        return "compiled updates and acting; " + _plain_note(rec)
     if rec["name"] in ("updates_per_s", "train_env_steps_per_s") and rec.get("compiled"):
         return "compiled updates; " + _plain_note(rec)
     return _plain_note(rec)
@@ -744,7 +747,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compile", action="store_true",
                    help="also time the compiled variants: sim, ORCA with orca_velocities(compile=True); "
                         "lookahead and eval, policy.compile (the frozen compiled network, compiled features; "
-                        "eval also compiles ORCA); train: only the compiled updates (algo.compile)")
+                        "eval also compiles ORCA); train: the compiled updates and acting (algo.compile, "
+                        "policy.compile: the live network compiled)")
     p.add_argument("--eval-rounds", type=int, default=1, help="test episodes per eval env (default 1)")
     p.add_argument("--weights", metavar="PATH",
                    help="value-network checkpoint (ours or the authors') for train and eval: the start of "

@@ -50,7 +50,7 @@ from torch import nn
 
 from ebcadrl.config import Config, register_configs, to_objects, validate_config
 from ebcadrl.metrics import EpisodeRecord, write_episodes_csv
-from ebcadrl.models.frozen import FrozenValueNetwork
+from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.release import load_value_network_weights
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.report import EVAL_PRINT_METRICS, format_value

@@ -51,9 +51,6 @@ def main(dcfg: DictConfig) -> float:
     cfg = to_objects(dcfg)
     try:
         validate_config(cfg)
-        if cfg.policy.compile:
-            raise ValueError("policy.compile freezes the value network's weights, which training updates; "
-                             "it is an ebcadrl.evaluate option")
     except ValueError as err:
         raise SystemExit(f"ebcadrl.train: invalid configuration: {err}") from None
     OmegaConf.save(dcfg, run_dir / "config.yaml", resolve=True)

@@ -47,9 +47,9 @@ class PolicyConfig:
     precision: ``float32`` or ``bfloat16`` (autocast of the value network while acting).
     bootstrap_terminal: add γ̄·V(s') also for candidates that end the episode (the paper and the
     authors' release do); ``false`` scores successes and collisions by their reward alone.
-    compile: evaluation only: act with a compiled copy of the value network whose weights are frozen
-    in ``precision`` (``models.frozen.FrozenValueNetwork``) and compiled candidate features; training
-    refuses it (it updates the weights).
+    compile: act through a compiled value network in ``precision``, with compiled candidate features:
+    in evaluation a copy whose weights are frozen (``models.compiled.FrozenValueNetwork``), in training
+    the live network (``models.compiled.CompiledValueNetwork``), which sees every update.
     """
 
     human_model: str = "oracle"

@@ -15,7 +15,7 @@ from torchrl.modules import EGreedyModule
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config, validate_config
 from ebcadrl.models.factory import build_value_network
-from ebcadrl.models.frozen import FrozenValueNetwork
+from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
@@ -95,10 +95,11 @@ def make_value_network(cfg: Config, device: torch.device) -> nn.Module:
 
 
 def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> OneStepLookahead:
-    """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward. A
-    ``FrozenValueNetwork`` (``policy.compile``) carries its own precision (no autocast around it), and
-    the candidates' features are then compiled too."""
-    frozen = isinstance(value_network, FrozenValueNetwork)
+    """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward. A compiled
+    network (``policy.compile``: ``FrozenValueNetwork`` in evaluation, ``CompiledValueNetwork`` in
+    training) carries its own precision (no autocast around it), and the candidates' features are then
+    compiled too."""
+    compiled = isinstance(value_network, (FrozenValueNetwork, CompiledValueNetwork))
     return OneStepLookahead(
         value_network,
         env.reward_fn,
@@ -106,9 +107,9 @@ def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> O
         time_step=cfg.env.time_step,
         discount=discount_of(cfg),
         human_model=cfg.policy.human_model,
-        precision="float32" if frozen else cfg.policy.precision,
+        precision="float32" if compiled else cfg.policy.precision,
         bootstrap_terminal=cfg.policy.bootstrap_terminal,
-        compile_features=frozen,
+        compile_features=compiled,
     ).to(env.device)
 
 
@@ -148,7 +149,9 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         seed=cfg.seed + 1_000_003,
     )
     value_network = make_value_network(cfg, device)
-    lookahead = make_lookahead(cfg, value_network, val_env)
+    # policy.compile: act (and validate) through the compiled live network; its weights stay the ones trained
+    acting = CompiledValueNetwork(value_network, cfg.policy.precision) if cfg.policy.compile else value_network
+    lookahead = make_lookahead(cfg, acting, val_env)
     loss = VLearningLoss(value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss).to(device)
     updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
     optimizer = torch.optim.SGD(loss.parameters(), lr=a.lr, momentum=a.momentum)

@@ -1,0 +1,138 @@
+"""Value networks compiled for acting: chunked ``torch.compile`` graphs, under ``torch.no_grad()``.
+
+Both classes run the network on fixed-size chunks of joint states, so that one compiled graph (plus
+one for the last, shorter chunk) serves every batch size.
+
+* ``FrozenValueNetwork`` (evaluation and benchmarks): a copy whose weights are cast to the precision
+  and, in bfloat16, compiled with Inductor's *freezing*: the weights become constants of the graph,
+  pre-packed for oneDNN with bias and ReLU fused into the matrix products, which is what bfloat16
+  needs to come near its matmul roof. In float32 freezing gains nothing measurable (oneDNN's packed
+  float32 products are no faster than plain ones here), and a graph with frozen weights is never
+  cached on disk, so float32 compiles without it. The compiled copy never sees later updates: build it
+  only where the weights no longer change (``ebcadrl.evaluate``, ``ebcadrl.bench``).
+* ``CompiledValueNetwork`` (training's acting and validation): the live network, its weights inputs
+  of the graph (never frozen), so every SGD step or loaded checkpoint is seen by the next call; in
+  bfloat16 the autocast runs inside the graph.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+
+import torch
+from torch import nn
+from torch._dynamo import config as dynamo_config
+from torch._inductor import config as inductor_config
+
+from ebcadrl.models.features import state_chunks
+
+__all__ = ["CompiledValueNetwork", "FrozenValueNetwork"]
+
+_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+# Every FrozenValueNetwork compiles the same code, so all instances of a process share dynamo's limit on
+# graphs per code object (8 by default): two precisions at three batch sizes already need 12.
+_GRAPHS_PER_PROCESS = 64
+
+
+class _CastInputs(nn.Module):
+    """``network(features.to(dtype), present)``: the cast inside the compiled graph, fused into the
+    network's first kernel."""
+
+    def __init__(self, network: nn.Module, dtype: torch.dtype) -> None:
+        super().__init__()
+        self.network, self.dtype = network, dtype
+
+    def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        return self.network(features.to(self.dtype), present)
+
+
+class _Autocast(nn.Module):
+    """``network(features, present)`` under bfloat16 autocast (``enabled``): the live network's
+    weights stay float32 and are cast inside the compiled graph."""
+
+    def __init__(self, network: nn.Module, enabled: bool) -> None:
+        super().__init__()
+        self.network, self.enabled = network, enabled
+
+    def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(features.device.type, dtype=torch.bfloat16, enabled=self.enabled):
+            return self.network(features, present)
+
+
+class _ChunkedCompiled(nn.Module):
+    """``forward(features [..., N, F], present [..., N]) → value [..., 1]`` (float32) through
+    ``self._compiled`` on chunks of ``chunk_rows // N`` joint states, under ``_compile_settings``."""
+
+    def __init__(self, precision: str, chunk_rows: int, entity_type: bool) -> None:
+        super().__init__()
+        if precision not in _DTYPES:
+            raise ValueError(f"precision must be one of {sorted(_DTYPES)}, got {precision!r}")
+        if int(chunk_rows) < 1:
+            raise ValueError(f"chunk_rows must be a positive int, got {chunk_rows!r}")
+        self.precision = precision
+        self.dtype = _DTYPES[precision]
+        self.chunk_rows = int(chunk_rows)
+        self.entity_type = entity_type
+        self._compiled: nn.Module | None = None
+
+    def _compile_settings(self) -> contextlib.ExitStack:
+        stack = contextlib.ExitStack()
+        stack.enter_context(dynamo_config.patch(recompile_limit=_GRAPHS_PER_PROCESS))
+        return stack
+
+    def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        if torch.is_grad_enabled():
+            raise RuntimeError(f"{type(self).__name__} is for inference: call it under torch.no_grad()")
+        *lead, n, f = features.shape
+        x, mask = features.reshape(-1, n, f), present.reshape(-1, n)
+        if x.shape[0] == 0:
+            return features.new_zeros(*lead, 1, dtype=torch.float32)
+        with self._compile_settings():
+            values = [self._compiled(x[c], mask[c]) for c in state_chunks(x.shape[0], self.chunk_rows, n)]
+        return torch.cat(values).reshape(*lead, 1).float()
+
+
+class CompiledValueNetwork(_ChunkedCompiled):
+    """``forward(features [..., N, F], present [..., N]) → value [..., 1]`` (float32) of ``network``
+    itself (not a copy), compiled, in ``precision`` (bfloat16: autocast inside the graph).
+
+    The weights are graph inputs, so updates to ``network`` (SGD steps, ``load_state_dict``) reach the
+    next call without a recompilation. Each new chunk shape compiles once, as for
+    ``FrozenValueNetwork``. Call it under ``torch.no_grad()`` or ``torch.inference_mode()``.
+    """
+
+    def __init__(self, network: nn.Module, precision: str = "float32", chunk_rows: int = 4096) -> None:
+        super().__init__(precision, chunk_rows, getattr(network, "entity_type", True))
+        self.network = network
+        self._compiled = torch.compile(_Autocast(network, self.dtype == torch.bfloat16), dynamic=False)
+
+
+class FrozenValueNetwork(_ChunkedCompiled):
+    """``forward(features [..., N, F], present [..., N]) → value [..., 1]`` (float32) of a frozen,
+    compiled copy of ``network`` whose weights are cast to ``precision`` (``float32``/``bfloat16``).
+
+    ``network`` must value each joint state on its own (every value network here does): the input is
+    flattened to ``[E, N, F]`` and run in chunks of ``chunk_rows // N`` joint states, the last chunk
+    shorter. Each new chunk shape compiles once (about 10–20 s on a CPU): a lookahead over B envs
+    needs two, and the full chunk is shared by every B. Call it under ``torch.no_grad()`` or
+    ``torch.inference_mode()`` (the lookahead does). Attributes the lookahead reads from value
+    networks (``entity_type``) are forwarded.
+    """
+
+    def __init__(self, network: nn.Module, precision: str = "float32", chunk_rows: int = 4096) -> None:
+        super().__init__(precision, chunk_rows, getattr(network, "entity_type", True))
+        frozen = copy.deepcopy(network).to(self.dtype).eval()
+        for p in frozen.parameters():
+            p.requires_grad_(False)
+        self.network = frozen
+        self._compiled = torch.compile(_CastInputs(frozen, self.dtype), dynamic=False)
+
+    def _compile_settings(self) -> contextlib.ExitStack:
+        stack = super()._compile_settings()
+        if self.dtype == torch.bfloat16:
+            # Inductor reads `freezing` from its global config when a graph is compiled (on a call with
+            # a new shape); `torch.compile(options={"freezing": True})` does not reach that check (torch
+            # 2.13), so the weights would stay graph inputs and nothing would be packed or fused.
+            stack.enter_context(inductor_config.patch(freezing=True))
+        return stack
