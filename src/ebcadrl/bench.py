@@ -43,8 +43,8 @@ import torch
 
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config
-from ebcadrl.models.features import state_chunks
 from ebcadrl.models.compiled import FrozenValueNetwork
+from ebcadrl.models.features import state_chunks
 from ebcadrl.models.sarl import SARL
 from ebcadrl.sim.orca_bench import benchmark_orca
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network

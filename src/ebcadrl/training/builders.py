@@ -14,8 +14,8 @@ from torchrl.modules import EGreedyModule
 
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config, validate_config
-from ebcadrl.models.factory import build_value_network
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
+from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
