@@ -551,7 +551,8 @@ def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict
     steps, episodes = end.env_steps - start.env_steps, end.episodes - start.episodes
     return record("train_env_steps_per_s", cfg.env.num_envs, steps / (acting + updating), "env-steps/s",
                   opts, cfg.policy.precision, update_precision=cfg.algo.precision,
-                  compiled=cfg.algo.compile, compiled_acting=cfg.policy.compile, acting_s=acting, updating_s=updating, env_steps=steps,
+                  compiled=cfg.algo.compile, compiled_acting=cfg.policy.compile, acting_s=acting,
+                  updating_s=updating, env_steps=steps,
                   episodes=episodes, steps_per_episode=steps / max(episodes, 1),
                   updates=end.updates - start.updates, warmup_episodes=start.episodes, wall_s=wall,
                   imitation_s=imitation_s, updates_per_episode=cfg.algo.updates_per_episode,

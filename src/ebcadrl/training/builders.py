@@ -149,8 +149,10 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         seed=cfg.seed + 1_000_003,
     )
     value_network = make_value_network(cfg, device)
-    # policy.compile: act (and validate) through the compiled live network; its weights stay the ones trained
-    acting = CompiledValueNetwork(value_network, cfg.policy.precision) if cfg.policy.compile else value_network
+    # policy.compile: act and validate through the compiled live network (it sees every update)
+    acting = value_network
+    if cfg.policy.compile:
+        acting = CompiledValueNetwork(value_network, cfg.policy.precision)
     lookahead = make_lookahead(cfg, acting, val_env)
     loss = VLearningLoss(value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss).to(device)
     updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
