@@ -30,8 +30,8 @@ from ebcadrl.models.features import state_chunks
 __all__ = ["CompiledValueNetwork", "FrozenValueNetwork"]
 
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
-# Every FrozenValueNetwork compiles the same code, so all instances of a process share dynamo's limit on
-# graphs per code object (8 by default): two precisions at three batch sizes already need 12.
+# All instances of one class compile the same code, so they share dynamo's limit on graphs per code
+# object (8 by default): two precisions at three batch sizes already need 12.
 _GRAPHS_PER_PROCESS = 64
 
 
