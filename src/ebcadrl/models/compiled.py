@@ -98,7 +98,8 @@ class CompiledValueNetwork(_ChunkedCompiled):
     itself (not a copy), compiled, in ``precision`` (bfloat16: autocast inside the graph).
 
     The weights are graph inputs, so updates to ``network`` (SGD steps, ``load_state_dict``) reach the
-    next call without a recompilation. Each new chunk shape compiles once, as for
+    next call without a recompilation; never compile it with Inductor's freezing, which would bake in
+    the weights of the first call. Each new chunk shape compiles once, as for
     ``FrozenValueNetwork``. Call it under ``torch.no_grad()`` or ``torch.inference_mode()``.
     """
 
