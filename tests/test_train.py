@@ -279,6 +279,47 @@ def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
         torch.testing.assert_close(g_compiled, g_eager, rtol=1e-4, atol=1e-6)
 
 
+def test_compiled_bfloat16_updates_unfuse_addmm_and_stay_close_to_eager(tmp_path, monkeypatch):
+    """``algo.compile`` with ``algo.precision=bfloat16`` on a CPU: the compile runs ``UnfuseAddmm`` on
+    the forward and backward graphs, and the loss and gradients stay within bfloat16 rounding of eager
+    autocast (8 significant bits, ~0.4% per rounding over a few layers: 1e-2 on the loss, 5e-2 on the
+    norm-relative error of the whole gradient; single tensors whose gradient nearly cancels, like the
+    attention biases under the softmax's shift invariance, are relatively noisier)."""
+    from torch._inductor import config as inductor_config
+
+    from ebcadrl.training import inductor_passes
+    from ebcadrl.training.builders import build_trainer
+
+    rewritten = []
+    original = inductor_passes.UnfuseAddmm.__call__
+
+    def counting(self, graph):
+        before = sum(n.target is torch.ops.aten.addmm.default for n in graph.nodes)
+        original(self, graph)
+        rewritten.append(before - sum(n.target is torch.ops.aten.addmm.default for n in graph.nodes))
+
+    monkeypatch.setattr(inductor_passes.UnfuseAddmm, "__call__", counting)
+    cfg = compose_cfg("+experiment=smoke", "algo.compile=true", "algo.precision=bfloat16")
+    trainer = build_trainer(cfg, tmp_path)
+    trainer.imitation()
+    batch = trainer.replay.sample()
+    params = trainer.optimizer.param_groups[0]["params"]
+    results = []
+    for loss_value in (trainer._loss_value_eager, trainer._loss_value):
+        trainer.optimizer.zero_grad(set_to_none=True)
+        with inductor_config.patch(fx_graph_cache=False):  # a cached graph would skip the passes
+            loss = loss_value(batch.clone())
+            loss.backward()
+        results.append((loss.detach(), [p.grad.clone() for p in params]))
+    assert len(rewritten) == 2 and all(k > 0 for k in rewritten), rewritten  # forward and backward
+    (eager, eager_grads), (compiled, compiled_grads) = results
+    assert torch.isclose(compiled, eager, rtol=1e-2), (compiled, eager)
+    g_compiled = torch.cat([g.flatten() for g in compiled_grads])
+    g_eager = torch.cat([g.flatten() for g in eager_grads])
+    error = (g_compiled - g_eager).norm() / g_eager.norm()  # 0.011 when written
+    assert error <= 5e-2, error
+
+
 @pytest.mark.parametrize("labels", ["store", "sample"])
 def test_replay_holds_only_what_the_loss_reads(labels, tmp_path):
     """Demonstrations and RL transitions enter the replay buffer with exactly the loss's entries:

@@ -40,6 +40,7 @@ from ebcadrl.training.checkpoint import (
 )
 from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
+from ebcadrl.training.inductor_passes import UnfuseAddmm
 from ebcadrl.training.loggers import log_scalars
 
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
@@ -113,7 +114,10 @@ class Trainer:
         if cfg.algo.compile:
             # Replay batches all have one shape; a static graph stays static (dynamo turns a graph
             # dynamic when it sees a second shape, and the dynamic one ran 1.4x slower here).
-            self._loss_value = torch.compile(self._loss_value_eager, dynamic=False)
+            options = None
+            if self._update_autocast and device.type == "cpu":  # measured there (inductor_passes)
+                options = {"post_grad_custom_post_pass": UnfuseAddmm()}
+            self._loss_value = torch.compile(self._loss_value_eager, dynamic=False, options=options)
 
     # ------------------------------------------------------------------ paths
     @property
