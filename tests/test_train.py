@@ -257,14 +257,9 @@ def read_wandb_records(path: Path):
             yield record
 
 
-def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
-    """``algo.compile``: the compiled loss (its forward and backward graphs) on a replay batch gives the
-    eager loss and gradients, up to float32 rounding of the fused kernels."""
-    from ebcadrl.training.builders import build_trainer
-
-    trainer = build_trainer(compose_cfg("+experiment=smoke", "algo.compile=true"), tmp_path)
-    assert trainer._loss_value is not trainer._loss_value_eager
-    trainer.imitation()
+def eager_and_compiled_updates(trainer) -> list[tuple[torch.Tensor, list[torch.Tensor]]]:
+    """Loss and parameter gradients of one replay batch through the trainer's eager loss, then its
+    compiled one: ``[(loss, grads), (loss, grads)]``."""
     batch = trainer.replay.sample()
     params = trainer.optimizer.param_groups[0]["params"]
     results = []
@@ -273,7 +268,18 @@ def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
         loss = loss_value(batch.clone())
         loss.backward()
         results.append((loss.detach(), [p.grad.clone() for p in params]))
-    (eager, eager_grads), (compiled, compiled_grads) = results
+    return results
+
+
+def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
+    """``algo.compile``: the compiled loss (its forward and backward graphs) on a replay batch gives the
+    eager loss and gradients, up to float32 rounding of the fused kernels."""
+    from ebcadrl.training.builders import build_trainer
+
+    trainer = build_trainer(compose_cfg("+experiment=smoke", "algo.compile=true"), tmp_path)
+    assert trainer._loss_value is not trainer._loss_value_eager
+    trainer.imitation()
+    (eager, eager_grads), (compiled, compiled_grads) = eager_and_compiled_updates(trainer)
     assert torch.isclose(compiled, eager, rtol=1e-5), (compiled, eager)
     for g_compiled, g_eager in zip(compiled_grads, eager_grads, strict=True):
         torch.testing.assert_close(g_compiled, g_eager, rtol=1e-4, atol=1e-6)
@@ -302,17 +308,9 @@ def test_compiled_bfloat16_updates_unfuse_addmm_and_stay_close_to_eager(tmp_path
     cfg = compose_cfg("+experiment=smoke", "algo.compile=true", "algo.precision=bfloat16")
     trainer = build_trainer(cfg, tmp_path)
     trainer.imitation()
-    batch = trainer.replay.sample()
-    params = trainer.optimizer.param_groups[0]["params"]
-    results = []
-    for loss_value in (trainer._loss_value_eager, trainer._loss_value):
-        trainer.optimizer.zero_grad(set_to_none=True)
-        with inductor_config.patch(fx_graph_cache=False):  # a cached graph would skip the passes
-            loss = loss_value(batch.clone())
-            loss.backward()
-        results.append((loss.detach(), [p.grad.clone() for p in params]))
+    with inductor_config.patch(fx_graph_cache=False):  # a cached graph would skip the passes
+        (eager, eager_grads), (compiled, compiled_grads) = eager_and_compiled_updates(trainer)
     assert len(rewritten) == 2 and all(k > 0 for k in rewritten), rewritten  # forward and backward
-    (eager, eager_grads), (compiled, compiled_grads) = results
     assert torch.isclose(compiled, eager, rtol=1e-2), (compiled, eager)
     g_compiled = torch.cat([g.flatten() for g in compiled_grads])
     g_eager = torch.cat([g.flatten() for g in eager_grads])
