@@ -79,7 +79,7 @@ class BenchOptions:
     eval_rounds: int  # episodes per env row in eval
     weights: str | None  # value-network checkpoint of the train and eval sections (None: random init)
     epsilon: float | None = None  # the training loop's fixed exploration rate (None: the schedule's start)
-    compile: bool = False  # also time the compiled variants (ORCA, the frozen network; train: updates, acting)
+    compile: bool = False  # also time the compiled variants (ORCA, frozen network; train: updates, acting)
 
     def section_batches(self, section: str) -> tuple[int, ...]:
         """Batch sizes of ``section``: ``--batches`` or the section's (quick) default."""
