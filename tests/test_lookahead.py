@@ -254,7 +254,7 @@ def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_looka
     (values to VALUE_TOL, the recorded actions), bfloat16 the bounds of ``test_bfloat16_close_to_float32``
     (weights cast once instead of per call)."""
     frozen = FrozenValueNetwork(recorded["net"], precision)
-    policy = make_policy(frozen, compile_features=True)
+    policy = make_policy(frozen, compile_candidates=True)
     with torch.no_grad():
         _, next_value, value = policy.candidate_values(recorded["obs"])
     assert next_value.dtype == torch.float32
@@ -282,7 +282,7 @@ def test_compiled_live_network_follows_weight_updates(recorded, recorded_lookahe
     net = copy.deepcopy(recorded["net"])
     live = CompiledValueNetwork(net, "float32")
     assert live.network is net and live.entity_type == net.entity_type
-    policy, eager = make_policy(live, compile_features=True), make_policy(net)
+    policy, eager = make_policy(live, compile_candidates=True), make_policy(net)
     with torch.no_grad():
         _, before, value = policy.candidate_values(recorded["obs"])
         assert (before - recorded_lookahead["next_value"]).abs().max() <= VALUE_TOL
@@ -391,6 +391,30 @@ def test_batched_equals_per_action_loop():
     action = policy(td.clone())["action"]
     tie = top_two_gap(loop_value) <= TIE_TOL
     assert ((action == loop_value.argmax(-1)) | tie).all()
+
+
+@pytest.mark.parametrize("human_model, typed", [("oracle", True), ("constant_velocity", False)])
+def test_compiled_candidates_equal_eager(human_model, typed):
+    """``compile_candidates`` (``policy.compile``): the compiled moves, rewards and features of every
+    candidate equal eager's on states where every reward branch occurs, for both crowd models and
+    both feature sets. Tolerance: a few float32 ulps of values up to ~10 (the compiled kernels may
+    fuse or reorder the arithmetic), and the same outcome except within that of a threshold."""
+    td = random_observation(num_envs=5)
+    net = random_net() if typed else SARL(13).eval()
+    kwargs = dict(human_model=human_model)
+    eager, compiled = make_policy(net, **kwargs), make_policy(net, compile_candidates=True, **kwargs)
+    with torch.no_grad():
+        got, want = compiled.candidate_values(td), eager.candidate_values(td)
+        reward, outcome, features, present = compiled.candidates(td)
+        eager_reward, eager_outcome, eager_features, eager_present = eager.candidates(td)
+    assert features.shape == (5, NUM_ACTIONS, 27, 17 if typed else 13)
+    assert {int(o) for o in Outcome} <= set(eager_outcome.unique().tolist())
+    torch.testing.assert_close(features, eager_features, rtol=0, atol=1e-5)
+    torch.testing.assert_close(reward, eager_reward, rtol=0, atol=1e-5)
+    assert (outcome == eager_outcome).float().mean() >= 0.999
+    assert torch.equal(present, eager_present)
+    for g, w in zip(got, want, strict=True):
+        torch.testing.assert_close(g, w, rtol=0, atol=VALUE_TOL)
 
 
 def test_ties_go_to_the_lowest_index():

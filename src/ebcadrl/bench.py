@@ -747,7 +747,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluation envs (default 1,100; quick 2)")
     p.add_argument("--compile", action="store_true",
                    help="also time the compiled variants: sim, ORCA with orca_velocities(compile=True); "
-                        "lookahead and eval, policy.compile (the frozen compiled network, compiled features; "
+                        "lookahead and eval, policy.compile (the frozen compiled network, compiled "
+                        "candidates; "
                         "eval also compiles ORCA); train: the compiled updates and acting (algo.compile, "
                         "policy.compile: the live network compiled)")
     p.add_argument("--eval-rounds", type=int, default=1, help="test episodes per eval env (default 1)")

@@ -18,7 +18,7 @@ from torch import Tensor, nn
 
 from ebcadrl.models.features import robot_centric_features
 from ebcadrl.sim.reward import Outcome, RewardFunction
-from ebcadrl.sim.transition import score_observation_moves
+from ebcadrl.sim.transition import score_robot_moves
 
 OBSERVATION_KEYS = [
     ("robot", "position"),
@@ -47,9 +47,10 @@ class PolicyConfig:
     precision: ``float32`` or ``bfloat16`` (autocast of the value network while acting).
     bootstrap_terminal: add γ̄·V(s') also for candidates that end the episode (the paper and the
     authors' release do); ``false`` scores successes and collisions by their reward alone.
-    compile: act through a compiled value network in ``precision``, with compiled candidate features:
-    in evaluation a copy whose weights are frozen (``models.compiled.FrozenValueNetwork``), in training
-    the live network (``models.compiled.CompiledValueNetwork``), which sees every update.
+    compile: act through a compiled value network in ``precision``, with the candidates' moves, rewards
+    and features compiled too: in evaluation a copy whose weights are frozen
+    (``models.compiled.FrozenValueNetwork``), in training the live network
+    (``models.compiled.CompiledValueNetwork``), which sees every update.
     """
 
     human_model: str = "oracle"
@@ -68,13 +69,82 @@ def validate_policy(cfg: PolicyConfig, prefix: str = "policy") -> None:
         raise ValueError(f"{prefix}.precision must be 'float32' or 'bfloat16', got {cfg.precision!r}")
 
 
+def candidate_inputs(
+    reward_fn: RewardFunction,
+    actions: Tensor,
+    robot_position: Tensor,
+    robot_goal: Tensor,
+    robot_radius: Tensor,
+    robot_v_pref: Tensor,
+    entity_position: Tensor,
+    entity_velocity: Tensor,
+    entity_next_position: Tensor,
+    entity_next_velocity: Tensor,
+    entity_radius: Tensor,
+    entity_type: Tensor,
+    present: Tensor,
+    time: Tensor,
+    d_max: Tensor,
+    *,
+    time_step: float,
+    oracle: bool,
+    typed_features: bool,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """What the value network and the argmax need for every candidate of ``B`` envs and ``A`` actions.
+
+    Inputs are one observation's tensors (``OBSERVATION_KEYS``): robot ``[B, 2]`` (m) / ``[B]``,
+    entities ``[B, N, 2]`` / ``[B, N]``, ``time``, ``d_max`` ``[B]``; ``actions`` ``[A, 2]`` m/s.
+    ``oracle``: the entities move to the observation's preview of their next step; otherwise at their
+    current velocity for ``time_step`` s. ``typed_features``: append the entity-type one-hot.
+
+    Returns the candidates' reward and outcome ``[B, A]`` (the env's reward function on the move), the
+    value network's input for the next joint states ``[B, A, N, F]`` and their ``present`` mask
+    ``[B, A, N]`` (a broadcast view).
+    """
+    if not oracle:
+        entity_next_velocity = entity_velocity
+        entity_next_position = entity_position + entity_velocity * time_step
+    batch = robot_position.shape[:-1]
+    A, N = actions.shape[0], entity_position.shape[-2]
+    velocity = actions.expand(*batch, A, 2)
+    move = score_robot_moves(
+        reward_fn,
+        robot_position=robot_position,
+        robot_velocity=velocity,
+        robot_goal=robot_goal,
+        robot_radius=robot_radius,
+        entity_position=entity_position,
+        entity_next_position=entity_next_position,
+        entity_radius=entity_radius,
+        entity_type=entity_type,
+        present=present,
+        time=time,
+        d_max=d_max,
+        time_step=time_step,
+    )
+    per_action = (*batch, A, N)
+    features = robot_centric_features(
+        move.robot_position,
+        velocity,
+        robot_goal.unsqueeze(-2).expand(*batch, A, 2),
+        robot_radius.unsqueeze(-1).expand(*batch, A),
+        robot_v_pref.unsqueeze(-1).expand(*batch, A),
+        entity_next_position.unsqueeze(-3).expand(*per_action, 2),
+        entity_next_velocity.unsqueeze(-3).expand(*per_action, 2),
+        entity_radius.unsqueeze(-2).expand(per_action),
+        entity_type.unsqueeze(-2).expand(per_action) if typed_features else None,
+    )
+    return move.outcome.reward, move.outcome.outcome, features, present.unsqueeze(-2).expand(per_action)
+
+
 class OneStepLookahead(TensorDictModuleBase):
     """Greedy one-step lookahead policy over a fixed action set.
 
     Reads the env observation (``OBSERVATION_KEYS``) and writes ``action`` (``[B]`` int64, the first
     argmax) and ``lookahead_value`` (``[B]``, the chosen candidate's R + γ̄·V). ``discount`` is
-    γ^(Δt·v_pref), the per-step discount of the paper. ``compile_features``: build the candidates'
-    features through ``torch.compile`` (one compilation per batch size; the last float bit may differ).
+    γ^(Δt·v_pref), the per-step discount of the paper. ``compile_candidates``: build the candidates'
+    moves, rewards and features (``candidate_inputs``) through ``torch.compile`` (one compilation per
+    batch size; the last float bit of a distance, reward or feature may differ from eager).
     """
 
     in_keys = OBSERVATION_KEYS
@@ -91,7 +161,7 @@ class OneStepLookahead(TensorDictModuleBase):
         human_model: Literal["oracle", "constant_velocity"] = "oracle",
         precision: Literal["float32", "bfloat16"] = "float32",
         bootstrap_terminal: bool = True,
-        compile_features: bool = False,
+        compile_candidates: bool = False,
     ) -> None:
         super().__init__()
         validate_policy(PolicyConfig(human_model, precision, bootstrap_terminal))
@@ -103,50 +173,46 @@ class OneStepLookahead(TensorDictModuleBase):
         self.human_model = human_model
         self.precision = precision
         self.bootstrap_terminal = bootstrap_terminal
-        # Twenty-odd elementwise ops on [B, A, N] become one kernel (a new B compiles in seconds).
-        self._features = (torch.compile(robot_centric_features, dynamic=False) if compile_features
-                          else robot_centric_features)
+        # About a hundred elementwise ops and reductions on [B, A, N] (the swept distances, the reward,
+        # the features) become a few kernels; a new B compiles in seconds.
+        self._candidates = (torch.compile(candidate_inputs, dynamic=False) if compile_candidates
+                            else candidate_inputs)
+
+    def candidates(self, td: TensorDictBase) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``candidate_inputs`` of the observation ``td`` (batch ``[B]``): reward and outcome
+        ``[B, A]``, the next joint states' features ``[B, A, N, F]`` and ``present`` ``[B, A, N]``."""
+        return self._candidates(
+            self.reward_fn,
+            self.actions,
+            td["robot", "position"],
+            td["robot", "goal"],
+            td["robot", "radius"],
+            td["robot", "v_pref"],
+            td["entities", "position"],
+            td["entities", "velocity"],
+            td["entities", "next_position"],
+            td["entities", "next_velocity"],
+            td["entities", "radius"],
+            td["entities", "type"],
+            td["entities", "present"],
+            td["time"],
+            td["d_max"],
+            time_step=self.time_step,
+            oracle=self.human_model == "oracle",
+            typed_features=getattr(self.value_network, "entity_type", True),
+        )
 
     def candidate_values(self, td: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:
         """Reward, next-state value and total value of every candidate: three ``[B, A]`` tensors."""
-        robot_position = td["robot", "position"]
-        entity_position = td["entities", "position"]
-        if self.human_model == "oracle":
-            next_position, next_velocity = td["entities", "next_position"], td["entities", "next_velocity"]
-        else:
-            next_velocity = td["entities", "velocity"]
-            next_position = entity_position + next_velocity * self.time_step
-        batch = robot_position.shape[:-1]
-        A = self.actions.shape[0]
-        velocity = self.actions.expand(*batch, A, 2)
-        move = score_observation_moves(
-            self.reward_fn, td, velocity, time_step=self.time_step, entity_next_position=next_position
-        )
-        N = entity_position.shape[-2]
-        per_action = (*batch, A, N)
-        entity_type = td["entities", "type"] if getattr(self.value_network, "entity_type", True) else None
-        features = self._features(
-            move.robot_position,
-            velocity,
-            td["robot", "goal"].unsqueeze(-2).expand(*batch, A, 2),
-            td["robot", "radius"].unsqueeze(-1).expand(*batch, A),
-            td["robot", "v_pref"].unsqueeze(-1).expand(*batch, A),
-            next_position.unsqueeze(-3).expand(*per_action, 2),
-            next_velocity.unsqueeze(-3).expand(*per_action, 2),
-            td["entities", "radius"].unsqueeze(-2).expand(per_action),
-            None if entity_type is None else entity_type.unsqueeze(-2).expand(per_action),
-        )
-        present = td["entities", "present"].unsqueeze(-2).expand(per_action)
+        reward, outcome, features, present = self.candidates(td)
         with torch.autocast(
             device_type=features.device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"
         ):
             next_value = self.value_network(features, present).squeeze(-1).float()
-        reward = move.outcome.reward
         bootstrap = next_value
         if not self.bootstrap_terminal:
             # Terminal candidates (success, collision) have no future; a timeout still bootstraps,
             # as in the TD labels.
-            outcome = move.outcome.outcome
             ended = (outcome == Outcome.SUCCESS) | (outcome == Outcome.COLLISION)
             bootstrap = torch.where(ended, torch.zeros_like(next_value), next_value)
         return reward, next_value, reward + self.discount * bootstrap

@@ -97,8 +97,8 @@ def make_value_network(cfg: Config, device: torch.device) -> nn.Module:
 def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> OneStepLookahead:
     """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward. A compiled
     network (``policy.compile``: ``FrozenValueNetwork`` in evaluation, ``CompiledValueNetwork`` in
-    training) carries its own precision (no autocast around it), and the candidates' features are then
-    compiled too."""
+    training) carries its own precision (no autocast around it), and the candidates' moves, rewards and
+    features are then compiled too."""
     compiled = isinstance(value_network, (FrozenValueNetwork, CompiledValueNetwork))
     return OneStepLookahead(
         value_network,
@@ -109,7 +109,7 @@ def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> O
         human_model=cfg.policy.human_model,
         precision="float32" if compiled else cfg.policy.precision,
         bootstrap_terminal=cfg.policy.bootstrap_terminal,
-        compile_features=compiled,
+        compile_candidates=compiled,
     ).to(env.device)
 
 
