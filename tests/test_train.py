@@ -273,7 +273,8 @@ def eager_and_compiled_updates(trainer) -> list[tuple[torch.Tensor, list[torch.T
 
 def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
     """``algo.compile``: the compiled loss (its forward and backward graphs) on a replay batch gives the
-    eager loss and gradients, up to float32 rounding of the fused kernels."""
+    eager loss and gradients, up to float32 rounding of the fused kernels, and the fused SGD step
+    moves the weights as the eager one does; a resumed run keeps its own SGD kernel."""
     from ebcadrl.training.builders import build_trainer
 
     trainer = build_trainer(compose_cfg("+experiment=smoke", "algo.compile=true"), tmp_path)
@@ -283,6 +284,33 @@ def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
     assert torch.isclose(compiled, eager, rtol=1e-5), (compiled, eager)
     for g_compiled, g_eager in zip(compiled_grads, eager_grads, strict=True):
         torch.testing.assert_close(g_compiled, g_eager, rtol=1e-4, atol=1e-6)
+
+    # The step is PyTorch's fused SGD: two momentum steps from the same weights and gradients land
+    # where the per-tensor loop does, up to float32 rounding (weights ~1, steps lr·grad).
+    assert all(group["fused"] for group in trainer.optimizer.param_groups)
+    params = list(trainer.loss.parameters())
+    start = [p.detach().clone() for p in params]
+    landed = []
+    for fused in (True, False):
+        with torch.no_grad():
+            for p, p0 in zip(params, start, strict=True):
+                p.copy_(p0)
+        group = trainer.optimizer.param_groups[0]
+        sgd = torch.optim.SGD(params, lr=group["lr"], momentum=group["momentum"], fused=fused)
+        for _ in range(2):
+            for p, g in zip(params, compiled_grads, strict=True):
+                p.grad = g.clone()
+            sgd.step()
+        landed.append([p.detach().clone() for p in params])
+    assert any(not torch.equal(p, p0) for p, p0 in zip(landed[0], start, strict=True))
+    for p_fused, p_loop in zip(*landed, strict=True):
+        torch.testing.assert_close(p_fused, p_loop, rtol=1e-6, atol=1e-7)
+
+    # A checkpoint keeps its run's kernel choice out of the resuming run's optimizer.
+    trainer.save()
+    eager_trainer = build_trainer(compose_cfg("+experiment=smoke"), tmp_path / "eager")
+    eager_trainer.load(trainer.last_path)
+    assert not any(group["fused"] for group in eager_trainer.optimizer.param_groups)
 
 
 def test_compiled_bfloat16_updates_unfuse_addmm_and_stay_close_to_eager(tmp_path, monkeypatch):

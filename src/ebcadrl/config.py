@@ -47,8 +47,9 @@ class AlgoConfig:
     labels: str = "store"  # store: TD labels when transitions are stored (Algorithm 2); sample: at sampling
     loss: str = "l2"
     precision: str = "float32"  # of the SGD updates: float32 or bfloat16 (autocast; weights stay float32)
-    # torch.compile the updates' loss (forward and backward): ~1.5x the updates/s in bfloat16 on a CPU
-    # (with the UnfuseAddmm pass), nothing measurable in float32; the first update compiles (~20 s)
+    # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: ~1.5x the
+    # updates/s in bfloat16 on a CPU (with the UnfuseAddmm pass), nothing measurable in float32; the
+    # first update compiles (~20 s)
     compile: bool = False
 
 

@@ -114,9 +114,11 @@ class Trainer:
         if cfg.algo.compile:
             # Replay batches all have one shape; a static graph stays static (dynamo turns a graph
             # dynamic when it sees a second shape, and the dynamic one ran 1.4x slower here).
-            options = None
+            # Nothing swaps the loss's modules or their attributes after the build (weights change in
+            # place), so the guards on them are skipped: 0.3-0.5 ms of each update's cache lookup.
+            options = {"guard_filter_fn": torch.compiler.skip_guard_on_all_nn_modules_unsafe}
             if self._update_autocast and device.type == "cpu":  # measured there (inductor_passes)
-                options = {"post_grad_custom_post_pass": UnfuseAddmm()}
+                options["post_grad_custom_post_pass"] = UnfuseAddmm()
             self._loss_value = torch.compile(self._loss_value_eager, dynamic=False, options=options)
 
     # ------------------------------------------------------------------ paths
@@ -155,7 +157,10 @@ class Trainer:
             )
         self.value_network.load_state_dict(state["value_network"])
         self.loss.load_state_dict(state["loss"])
+        fused = [group.get("fused") for group in self.optimizer.param_groups]
         self.optimizer.load_state_dict(state["optimizer"])
+        for group, flag in zip(self.optimizer.param_groups, fused, strict=True):
+            group["fused"] = flag  # this run's kernel choice (algo.compile), not the checkpoint's
         self.replay.load_state_dict(state["replay"])
         self.counters = Counters(**state["counters"])
         self.egreedy.eps.fill_(state["epsilon"])
