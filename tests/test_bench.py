@@ -15,7 +15,17 @@ from pathlib import Path
 import pytest
 import torch
 
-from ebcadrl.bench import build_parser, main, options_from_args, sarl_flops, sarl_layer_shapes, train_config
+from ebcadrl.bench import (
+    build_parser,
+    main,
+    options_from_args,
+    sarl_flops,
+    sarl_layer_shapes,
+    schedule_epsilons,
+    train_config,
+    whole_run_record,
+)
+from ebcadrl.config import Config
 from ebcadrl.models import SARL
 
 FIELDS = ("name", "batch", "value", "unit", "device", "precision")
@@ -28,6 +38,7 @@ UNITS = {
     "matmul_roof_gflops": "GFLOP/s",
     "updates_per_s": "updates/s",
     "train_env_steps_per_s": "env-steps/s",
+    "train_run_env_steps_per_s": "env-steps/s",
     "eval_env_steps_per_s": "env-steps/s",
 }
 
@@ -112,6 +123,49 @@ def test_train_config_follows_the_schedule_unless_epsilon_is_given():
     assert not (cfg.algo.compile or cfg.policy.compile)
     compiled = train_config(options_from_args(build_parser().parse_args(["train", "--compile"])), num_envs=4)
     assert compiled.algo.compile and compiled.policy.compile  # --compile: the updates and the acting
+
+
+def test_train_schedule_runs_the_loop_along_the_schedule_and_integrates_it(tmp_path):
+    """``--schedule 3``: three loops at ε 0.5, 0.275, 0.05 (the decay's ends and middle), then the whole
+    run's rate: total steps over total acting + updating seconds of the paper's 50,000 episodes."""
+    records = run_main(tmp_path, "train", "--quick", "--schedule", "3")
+    check_records(records, {"updates_per_s", "train_env_steps_per_s", "train_run_env_steps_per_s"})
+    loops = [r for r in records if r["name"] == "train_env_steps_per_s"]
+    assert [r["epsilon"] for r in loops] == pytest.approx([0.5, 0.275, 0.05])
+    run = next(r for r in records if r["name"] == "train_run_env_steps_per_s")
+    assert run["epsilons"] == pytest.approx([0.5, 0.275, 0.05]) and run["episodes"] == 50_000
+    hours = run["run_hours"]
+    assert run["value"] == pytest.approx(sum_steps(loops) / (hours * 3600))
+
+
+def sum_steps(loops: list[dict]) -> float:
+    """Total env steps of 50,000 episodes: the trapezoid over the 25,000-episode decay, then ε_end."""
+    per = [r["env_steps"] / r["episodes"] for r in loops]
+    return 25_000 * (per[0] / 2 + sum(per[1:-1]) + per[-1] / 2) / (len(per) - 1) + 25_000 * per[-1]
+
+
+def test_whole_run_record_integrates_steps_and_seconds_over_the_schedule():
+    """Two points: 100 steps in 2 s per episode at ε_start, 50 steps in 1 s at ε_end. Over the
+    25,000-episode decay an episode averages 75 steps in 1.5 s, after it 50 steps in 1 s: 3.125e6
+    steps in 62,500 s, 50 env-steps/s, not the 66.7 of the ε_start point alone."""
+    opts = options_from_args(build_parser().parse_args(["train"]))
+    assert schedule_epsilons(Config(), 2) == pytest.approx([0.5, 0.05])
+    assert schedule_epsilons(Config(), 5) == pytest.approx([0.5, 0.3875, 0.275, 0.1625, 0.05])
+    common = dict(batch=16, precision="bfloat16", update_precision="bfloat16", compiled=True,
+                  compiled_acting=True, weights="w.pt")
+    loops = [dict(epsilon=0.5, env_steps=1000, episodes=10, acting_s=4.0, updating_s=16.0, **common),
+             dict(epsilon=0.05, env_steps=500, episodes=10, acting_s=2.0, updating_s=8.0, **common)]
+    run = whole_run_record(loops, Config(), opts)
+    assert run["value"] == pytest.approx(50.0)
+    assert run["run_hours"] == pytest.approx(62_500 / 3600)
+
+
+def test_schedule_needs_two_points_and_no_fixed_epsilon(capsys):
+    for argv in (["train", "--schedule", "1"], ["train", "--schedule", "3", "--epsilon", "0.1"]):
+        with pytest.raises(SystemExit) as err:
+            main(argv)
+        assert err.value.code == 2
+        assert "--schedule must be >= 2 and without --epsilon" in capsys.readouterr().err
 
 
 def test_epsilon_outside_0_1_is_a_clear_error(capsys):

@@ -36,7 +36,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -79,6 +79,7 @@ class BenchOptions:
     eval_rounds: int  # episodes per env row in eval
     weights: str | None  # value-network checkpoint of the train and eval sections (None: random init)
     epsilon: float | None = None  # the training loop's fixed exploration rate (None: the schedule's start)
+    schedule: int = 0  # train: ≥ 2 runs the loop at that many ε along the schedule (schedule_epsilons)
     compile: bool = False  # also time the compiled variants (ORCA, frozen network; train: updates, acting)
 
     def section_batches(self, section: str) -> tuple[int, ...]:
@@ -560,33 +561,84 @@ def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict
                   deadline_hit=wall >= limit)
 
 
+def schedule_epsilons(cfg: Config, points: int) -> list[float]:
+    """``points`` (≥ 2) exploration rates evenly spaced along the ε schedule's decay, from
+    ``algo.eps_start`` at episode 0 to ``algo.eps_end`` at ``algo.eps_decay_episodes``."""
+    a = cfg.algo
+    return [a.eps_start + (a.eps_end - a.eps_start) * i / (points - 1) for i in range(points)]
+
+
+def whole_run_record(loops: Sequence[dict], cfg: Config, opts: BenchOptions) -> dict:
+    """Env-steps/s of a whole training run (``algo.episodes`` episodes; ε decays linearly over
+    ``algo.eps_decay_episodes``, then stays at ``algo.eps_end``) from training-loop records measured at
+    ``schedule_epsilons`` (in that order): the steps and the acting + updating seconds per episode are
+    integrated over the decay by the trapezoid rule, and the episodes after it take the last point's.
+    Validation, imitation and checkpoints are not counted."""
+    a = cfg.algo
+    steps = [r["env_steps"] / r["episodes"] for r in loops]
+    seconds = [(r["acting_s"] + r["updating_s"]) / r["episodes"] for r in loops]
+    decay = min(a.eps_decay_episodes, a.episodes)
+    rest = a.episodes - decay
+
+    def total(per_episode: list[float]) -> float:
+        inner = sum(per_episode[1:-1]) + (per_episode[0] + per_episode[-1]) / 2
+        return decay * inner / (len(per_episode) - 1) + rest * per_episode[-1]
+
+    total_steps, total_s = total(steps), total(seconds)
+    return record("train_run_env_steps_per_s", loops[0]["batch"], total_steps / total_s, "env-steps/s", opts,
+                  loops[0]["precision"], update_precision=loops[0]["update_precision"],
+                  compiled=loops[0]["compiled"], compiled_acting=loops[0]["compiled_acting"],
+                  epsilons=[r["epsilon"] for r in loops], steps_per_episode_at=steps,
+                  seconds_per_episode_at=seconds, episodes=a.episodes, decay_episodes=decay,
+                  run_hours=total_s / 3600, weights=loops[0]["weights"])
+
+
 def run_train(opts: BenchOptions) -> list[dict]:
-    """The ``train`` section: one trainer per entry of ``train_envs`` (largest first); updates/s are
+    """The ``train`` section: one trainer per entry of ``train_envs`` (largest first) and exploration
+    rate (``--epsilon``, or the ``--schedule`` points, each with a whole-run record); updates/s are
     measured on the first one."""
     records = []
+    epsilons = (schedule_epsilons(Config(), opts.schedule) if opts.schedule >= 2 else [opts.epsilon])
     for k, num_envs in enumerate(sorted(opts.train_envs, reverse=True)):
-        with tempfile.TemporaryDirectory(prefix="ebcadrl-bench-") as run_dir:
-            trainer = build_trainer(train_config(opts, num_envs), Path(run_dir))
-            t0 = time.perf_counter()
-            trainer.imitation()
-            imitation_s = time.perf_counter() - t0
-            progress("train", f"B={num_envs}: imitation ({num_envs} episodes, "
-                              f"{trainer.cfg.algo.il_epochs} epoch): {imitation_s:.1f} s")
-            if k == 0:
-                rec = bench_updates(trainer, opts)
-                progress("train", f"updates (batch {rec['batch']}): {rec['value']:.3g} updates/s "
-                         f"(replay {rec['replay_size']})")
-                records.append(rec)
-            else:
-                fill_replay(trainer, opts.replay_fill)
-            progress("train", f"B={num_envs}: training loop, ~{opts.train_seconds:g} s of acting + updating")
-            rec = bench_training_loop(trainer, opts, imitation_s)
-            progress("train", f"B={num_envs}: {rec['value']:.3g} env-steps/s (acting {rec['acting_s']:.1f} "
-                              f"s, updating {rec['updating_s']:.1f} s, {rec['episodes']} episodes of "
-                              f"{rec['steps_per_episode']:.0f} steps)")
+        loops = []
+        for j, epsilon in enumerate(epsilons):
+            point = replace(opts, epsilon=epsilon)
+            loops.append(_train_once(point, num_envs, records, measure_updates=k == 0 and j == 0))
+        records += loops
+        if opts.schedule >= 2:
+            rec = whole_run_record(loops, Config(), opts)  # the paper's schedule and episodes
+            progress("train", f"B={num_envs}: whole run, {rec['value']:.3g} env-steps/s "
+                              f"({rec['run_hours']:.1f} h of acting + updating, {rec['episodes']} episodes)")
             records.append(rec)
-            del trainer
     return records
+
+
+def _train_once(opts: BenchOptions, num_envs: int, records: list[dict], measure_updates: bool) -> dict:
+    """Build a trainer, imitate, time its updates (appended to ``records``) when ``measure_updates``,
+    and return its training-loop record."""
+    with tempfile.TemporaryDirectory(prefix="ebcadrl-bench-") as run_dir:
+        trainer = build_trainer(train_config(opts, num_envs), Path(run_dir))
+        t0 = time.perf_counter()
+        trainer.imitation()
+        imitation_s = time.perf_counter() - t0
+        progress("train", f"B={num_envs}: imitation ({num_envs} episodes, "
+                          f"{trainer.cfg.algo.il_epochs} epoch): {imitation_s:.1f} s")
+        if measure_updates:
+            rec = bench_updates(trainer, opts)
+            progress("train", f"updates (batch {rec['batch']}): {rec['value']:.3g} updates/s "
+                     f"(replay {rec['replay_size']})")
+            records.append(rec)
+        else:
+            fill_replay(trainer, opts.replay_fill)
+        eps = "the schedule's start" if opts.epsilon is None else f"ε {opts.epsilon:.3g}"
+        progress("train", f"B={num_envs}: training loop at {eps}, ~{opts.train_seconds:g} s of acting + "
+                          "updating")
+        rec = bench_training_loop(trainer, opts, imitation_s)
+        progress("train", f"B={num_envs}: {rec['value']:.3g} env-steps/s (acting {rec['acting_s']:.1f} "
+                          f"s, updating {rec['updating_s']:.1f} s, {rec['episodes']} episodes of "
+                          f"{rec['steps_per_episode']:.0f} steps)")
+        del trainer
+    return rec
 
 
 # ------------------------------------------------------------------------------------------------ eval
@@ -659,9 +711,10 @@ def _note(rec: dict) -> str:
     """The table's free-text column for the extras worth reading at a glance."""
     if rec["name"].startswith(("lookahead", "matmul", "eval")) and rec.get("compiled"):
         return "compiled, frozen weights; " + _plain_note(rec)
-    if rec["name"] == "train_env_steps_per_s" and rec.get("compiled_acting"):
+    if rec["name"] in ("train_env_steps_per_s", "train_run_env_steps_per_s") and rec.get("compiled_acting"):
         return "compiled updates and acting; " + _plain_note(rec)
-    if rec["name"] in ("updates_per_s", "train_env_steps_per_s") and rec.get("compiled"):
+    if rec["name"] in ("updates_per_s", "train_env_steps_per_s", "train_run_env_steps_per_s") and rec.get(
+            "compiled"):
         return "compiled updates; " + _plain_note(rec)
     return _plain_note(rec)
 
@@ -680,6 +733,10 @@ def _plain_note(rec: dict) -> str:
         return (f"acting {rec['acting_s']:.1f} s, updating {rec['updating_s']:.1f} s "
                 f"({rec['update_precision']}), {rec['episodes']} episodes of {rec['steps_per_episode']:.0f} "
                 f"steps at ε {rec['epsilon']:.2f}, {rec['updates']} updates, weights {rec['weights']}")
+    if "run_hours" in rec:
+        at = ", ".join(f"{e:.3g}" for e in rec["epsilons"])
+        return (f"{rec['episodes']} episodes, {rec['run_hours']:.1f} h of acting + updating; measured at "
+                f"ε {at}, weights {rec['weights']}")
     if "replay_size" in rec:
         return f"replay {rec['replay_size']}, labels={rec['labels']}"
     if "episodes" in rec:
@@ -758,6 +815,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epsilon", type=float,
                    help="train: a fixed exploration rate for the training loop (default: the schedule, "
                         "which starts at algo.eps_start = 0.5); 0.05 is the schedule's end")
+    p.add_argument("--schedule", type=int, default=0, metavar="N",
+                   help="train: run the training loop at N (>= 2) exploration rates evenly spaced along "
+                        "the schedule's decay (algo.eps_start to algo.eps_end) and add the whole run's "
+                        "env-steps/s (train_run_env_steps_per_s), integrated over the schedule")
     p.add_argument("--append", action="store_true",
                    help="with --json: keep the records already in OUT and add these (e.g. a --threads 2 run)")
     return p
@@ -791,6 +852,9 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
             raise ValueError(f"{flag} must be positive, got {value}")
     if args.epsilon is not None and not 0.0 <= args.epsilon <= 1.0:
         raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if args.schedule and (args.schedule < 2 or args.epsilon is not None):
+        raise ValueError(f"--schedule must be >= 2 and without --epsilon, got {args.schedule}"
+                         + (f" with --epsilon {args.epsilon}" if args.epsilon is not None else ""))
     return BenchOptions(
         device=resolve_bench_device(args.device),
         threads=args.threads,
@@ -808,6 +872,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         eval_rounds=args.eval_rounds,
         weights=args.weights,
         epsilon=args.epsilon,
+        schedule=args.schedule,
         compile=args.compile,
     )
 
