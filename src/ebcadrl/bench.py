@@ -805,9 +805,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compile", action="store_true",
                    help="also time the compiled variants: sim, ORCA with orca_velocities(compile=True); "
                         "lookahead and eval, policy.compile (the frozen compiled network, compiled "
-                        "candidates; "
-                        "eval also compiles ORCA); train: the compiled updates and acting (algo.compile, "
-                        "policy.compile: the live network compiled)")
+                        "candidates; eval also compiles ORCA); train: the compiled updates and acting "
+                        "(algo.compile, policy.compile: the live network compiled)")
     p.add_argument("--eval-rounds", type=int, default=1, help="test episodes per eval env (default 1)")
     p.add_argument("--weights", metavar="PATH",
                    help="value-network checkpoint (ours or the authors') for train and eval: the start of "

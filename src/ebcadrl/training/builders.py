@@ -157,8 +157,8 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
     loss = VLearningLoss(value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss).to(device)
     updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
     # algo.compile's updates also take PyTorch's fused SGD kernel: one pass over the parameters
-    # instead of a few ops per tensor (0.4-0.6 ms of a 15-ms bfloat16 update); it rounds like eager
-    # up to the last bit, as the compiled loss does.
+    # instead of a few ops per tensor (about 0.6 ms of a 15-ms bfloat16 update). The same step; only
+    # its last float bit may differ from the per-tensor loop, as the compiled loss's may from eager.
     optimizer = torch.optim.SGD(loss.parameters(), lr=a.lr, momentum=a.momentum, fused=a.compile)
     logger = make_logger(
         cfg.logger.backend,
