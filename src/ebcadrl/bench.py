@@ -602,8 +602,9 @@ def run_train(opts: BenchOptions) -> list[dict]:
     for k, num_envs in enumerate(sorted(opts.train_envs, reverse=True)):
         loops = []
         for j, epsilon in enumerate(epsilons):
-            point = replace(opts, epsilon=epsilon)
-            loops.append(_train_once(point, num_envs, records, measure_updates=k == 0 and j == 0))
+            updates, loop = _train_once(replace(opts, epsilon=epsilon), num_envs, measure_updates=k == j == 0)
+            records += [updates] if updates else []
+            loops.append(loop)
         records += loops
         if opts.schedule >= 2:
             rec = whole_run_record(loops, Config(), opts)  # the paper's schedule and episodes
@@ -613,9 +614,9 @@ def run_train(opts: BenchOptions) -> list[dict]:
     return records
 
 
-def _train_once(opts: BenchOptions, num_envs: int, records: list[dict], measure_updates: bool) -> dict:
-    """Build a trainer, imitate, time its updates (appended to ``records``) when ``measure_updates``,
-    and return its training-loop record."""
+def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tuple[dict | None, dict]:
+    """Build a trainer and imitate; return its updates/s record (``measure_updates``; else None) and
+    its training-loop record."""
     with tempfile.TemporaryDirectory(prefix="ebcadrl-bench-") as run_dir:
         trainer = build_trainer(train_config(opts, num_envs), Path(run_dir))
         t0 = time.perf_counter()
@@ -623,11 +624,11 @@ def _train_once(opts: BenchOptions, num_envs: int, records: list[dict], measure_
         imitation_s = time.perf_counter() - t0
         progress("train", f"B={num_envs}: imitation ({num_envs} episodes, "
                           f"{trainer.cfg.algo.il_epochs} epoch): {imitation_s:.1f} s")
+        updates = None
         if measure_updates:
-            rec = bench_updates(trainer, opts)
-            progress("train", f"updates (batch {rec['batch']}): {rec['value']:.3g} updates/s "
-                     f"(replay {rec['replay_size']})")
-            records.append(rec)
+            updates = bench_updates(trainer, opts)
+            progress("train", f"updates (batch {updates['batch']}): {updates['value']:.3g} updates/s "
+                     f"(replay {updates['replay_size']})")
         else:
             fill_replay(trainer, opts.replay_fill)
         eps = "the schedule's start" if opts.epsilon is None else f"ε {opts.epsilon:.3g}"
@@ -638,7 +639,7 @@ def _train_once(opts: BenchOptions, num_envs: int, records: list[dict], measure_
                           f"s, updating {rec['updating_s']:.1f} s, {rec['episodes']} episodes of "
                           f"{rec['steps_per_episode']:.0f} steps)")
         del trainer
-    return rec
+    return updates, rec
 
 
 # ------------------------------------------------------------------------------------------------ eval
