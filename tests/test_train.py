@@ -11,6 +11,7 @@ import struct
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -124,6 +125,25 @@ def test_bad_configuration_names_the_key(overrides, error, match):
     assert match in text
     if error is ConfigCompositionException:
         assert isinstance(info.value.__cause__, (ConfigKeyError, ValidationError))
+
+
+def test_threads_beyond_the_usable_cores_are_warned_about(monkeypatch):
+    from ebcadrl.training import builders
+
+    monkeypatch.setattr(builders, "usable_cores", lambda: 2)
+    old = torch.get_num_threads()
+    try:
+        with pytest.warns(UserWarning, match=r"trainer.threads=3 exceeds the 2 CPU cores"):
+            builders.configure_torch(compose_cfg("+experiment=smoke", "trainer.threads=3"))
+        assert torch.get_num_threads() == 3  # a warning, not a refusal: the user asked for it
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            builders.configure_torch(compose_cfg("+experiment=smoke", "trainer.threads=2"))
+        assert torch.get_num_threads() == 2
+        with pytest.raises(ValueError, match="trainer.threads must be >= 1"):
+            builders.configure_torch(compose_cfg("+experiment=smoke", "trainer.threads=0"))
+    finally:
+        torch.set_num_threads(old)
 
 
 @pytest.mark.parametrize("which", ["best", "last"])

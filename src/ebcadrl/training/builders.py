@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import os
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 
@@ -34,10 +36,24 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def configure_torch(cfg: Config) -> None:
-    """Threads, seed (``trainer.threads``, ``seed``) and allocator thresholds for this process."""
-    if cfg.trainer.threads < 1:
-        raise ValueError(f"trainer.threads must be >= 1, got {cfg.trainer.threads}")
+    """Threads, seed (``trainer.threads``, ``seed``) and allocator thresholds for this process.
+
+    More threads than usable cores only makes them wait for each other, so that is warned about."""
+    threads = cfg.trainer.threads
+    if threads < 1:
+        raise ValueError(f"trainer.threads must be >= 1, got {threads}")
+    cores = usable_cores()
+    if threads > cores:
+        warnings.warn(f"trainer.threads={threads} exceeds the {cores} CPU cores this process may use: "
+                      "the threads will contend for them and run slower than one per core", stacklevel=2)
     tune_allocator()
     torch.set_num_threads(cfg.trainer.threads)
     torch.manual_seed(cfg.seed)
