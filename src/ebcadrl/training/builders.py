@@ -55,7 +55,7 @@ def configure_torch(cfg: Config) -> None:
         warnings.warn(f"trainer.threads={threads} exceeds the {cores} CPU cores this process may use: "
                       "the threads will contend for them and run slower than one per core", stacklevel=2)
     tune_allocator()
-    torch.set_num_threads(cfg.trainer.threads)
+    torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
 
 
