@@ -126,14 +126,15 @@ def test_train_config_follows_the_schedule_unless_epsilon_is_given():
 
 
 def test_train_schedule_runs_the_loop_along_the_schedule_and_integrates_it(tmp_path):
-    """``--schedule 3``: three loops at ε 0.5, 0.275, 0.05 (the decay's ends and middle), then the whole
-    run's rate: total steps over total acting + updating seconds of the paper's 50,000 episodes."""
-    records = run_main(tmp_path, "train", "--quick", "--schedule", "3")
+    """``--schedule 2``: loops at ε 0.5 and 0.05 (the decay's ends; each point is a whole training loop,
+    so the inner points' integration is tested on synthetic records below), then the whole run's rate:
+    total steps over total acting + updating seconds of the paper's 50,000 episodes."""
+    records = run_main(tmp_path, "train", "--quick", "--schedule", "2")
     check_records(records, {"updates_per_s", "train_env_steps_per_s", "train_run_env_steps_per_s"})
     loops = [r for r in records if r["name"] == "train_env_steps_per_s"]
-    assert [r["epsilon"] for r in loops] == pytest.approx([0.5, 0.275, 0.05])
+    assert [r["epsilon"] for r in loops] == pytest.approx([0.5, 0.05])
     run = next(r for r in records if r["name"] == "train_run_env_steps_per_s")
-    assert run["epsilons"] == pytest.approx([0.5, 0.275, 0.05]) and run["episodes"] == 50_000
+    assert run["epsilons"] == pytest.approx([0.5, 0.05]) and run["episodes"] == 50_000
     hours = run["run_hours"]
     assert run["value"] == pytest.approx(sum_steps(loops) / (hours * 3600))
 
@@ -158,6 +159,15 @@ def test_whole_run_record_integrates_steps_and_seconds_over_the_schedule():
     run = whole_run_record(loops, Config(), opts)
     assert run["value"] == pytest.approx(50.0)
     assert run["run_hours"] == pytest.approx(62_500 / 3600)
+    assert sum_steps(loops) == pytest.approx(3.125e6)
+    # An inner point counts twice the ends' weight: 80 steps in 2 s at ε 0.275 (the middle) make the
+    # decay's episodes average (100/2 + 80 + 50/2) / 2 = 77.5 steps in (2/2 + 2 + 1/2) / 2 = 1.75 s,
+    # so 3,187,500 steps in 68,750 s: 46.36 env-steps/s, where the two ends alone give 50.
+    middle = dict(epsilon=0.275, env_steps=800, episodes=10, acting_s=4.0, updating_s=16.0, **common)
+    run = whole_run_record([loops[0], middle, loops[1]], Config(), opts)
+    assert run["value"] == pytest.approx(3_187_500 / 68_750)
+    assert run["run_hours"] == pytest.approx(68_750 / 3600)
+    assert sum_steps([loops[0], middle, loops[1]]) == pytest.approx(3_187_500)
 
 
 def test_schedule_needs_two_points_and_no_fixed_epsilon(capsys):
