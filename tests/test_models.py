@@ -18,6 +18,7 @@ from ebcadrl.models import (
     load_value_network_weights,
 )
 from ebcadrl.models.features import DISTANCE_FEATURE, ROBOT_FEATURES
+from ebcadrl.models.sarl import entity_weighted_sum, float32_head
 
 # The authors' values are float32 forward passes of the same weights; only the summation order
 # differs (split attention layer, masked mean), which moves the last bits: ~1e-7 on values ~0.3.
@@ -310,6 +311,58 @@ def test_sarl_chunking_is_invisible():
         chunked, att_c = net(x, present, return_attention=True)
     torch.testing.assert_close(chunked, whole, atol=PAD_TOL, rtol=0)
     torch.testing.assert_close(att_c, att, atol=PAD_TOL, rtol=0)
+
+
+def test_compiled_sarl_gives_the_eager_values_and_attention():
+    """Compiled for inference, SARL sums over the entity slots unrolled and runs its width-1 heads as
+    a product and a sum: the same values and attention as eager (its ``bmm`` and float32 ``linear``),
+    with absent and NaN-padded rows, up to float32 summation order. (Compiled with gradients, the
+    sums stay ``bmm``: ``test_compiled_updates_give_the_eager_loss_and_gradients`` in test_train.)"""
+    torch.manual_seed(6)
+    net = SARL(17)
+    g = torch.Generator().manual_seed(6)
+    x = _state_rows((4,), 9, 17, g)
+    present = torch.ones(4, 9, dtype=torch.bool)
+    present[1, 5:] = False
+    present[2] = False
+    x[1, 5:] = torch.nan
+    with torch.no_grad():
+        v_eager, a_eager = net(x, present, return_attention=True)
+        v_compiled, a_compiled = torch.compile(net, dynamic=False)(x, present, return_attention=True)
+    torch.testing.assert_close(v_compiled, v_eager, atol=PAD_TOL, rtol=0)
+    torch.testing.assert_close(a_compiled, a_eager, atol=PAD_TOL, rtol=0)
+    assert torch.all(a_compiled[2] == 0) and torch.all(a_compiled[1, 5:] == 0)
+
+
+@pytest.mark.parametrize("slots", [5, 70])  # unrolled in a compiled graph up to 64 slots, a bmm beyond
+def test_entity_weighted_sum_compiled_and_eager(slots):
+    g = torch.Generator().manual_seed(slots)
+    weights = torch.softmax(torch.randn(3, slots, generator=g), dim=-1)
+    values = torch.randn(3, slots, 8, generator=g)
+    expected = (weights[..., None] * values).sum(1)
+    torch.testing.assert_close(entity_weighted_sum(weights, values), expected, atol=PAD_TOL, rtol=0)
+    with torch.no_grad():  # the unrolled form is for inference
+        compiled = torch.compile(entity_weighted_sum, dynamic=False)(weights, values)
+    torch.testing.assert_close(compiled, expected, atol=PAD_TOL, rtol=0)
+
+
+def test_float32_head_is_float32_under_bfloat16_autocast():
+    """The width-1 heads give float32 outputs from bfloat16 inputs, eager and compiled alike."""
+    torch.manual_seed(7)
+    layer = torch.nn.Linear(16, 1)
+    x = torch.randn(5, 16).bfloat16()
+    expected = x.float() @ layer.weight.T + layer.bias
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        eager = float32_head(layer, x)
+        compiled = torch.compile(float32_head, dynamic=False)(layer, x)
+    for out in (eager, compiled):
+        assert out.dtype == torch.float32 and out.shape == (5, 1)
+        torch.testing.assert_close(out, expected, atol=PAD_TOL, rtol=0)
+
+
+def test_sarl_needs_an_attention_hidden_layer():
+    with pytest.raises(ValueError, match="attention must have at least one hidden width"):
+        SARL(17, attention=())
 
 
 def test_wrong_feature_width_is_a_clear_error():

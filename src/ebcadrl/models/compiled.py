@@ -8,7 +8,8 @@ one for the last, shorter chunk) serves every batch size.
   pre-packed for oneDNN with bias and ReLU fused into the matrix products, which is what bfloat16
   needs to come near its matmul roof. In float32 freezing gains nothing measurable (oneDNN's packed
   float32 products are no faster than plain ones here), and a graph with frozen weights is never
-  cached on disk, so float32 compiles without it. The compiled copy never sees later updates: build it
+  cached on disk, so float32 compiles without it. bfloat16 graphs also get a C++ wrapper (Inductor's
+  ``cpp_wrapper``) instead of a Python one. The compiled copy never sees later updates: build it
   only where the weights no longer change (``ebcadrl.evaluate``, ``ebcadrl.bench``).
 * ``CompiledValueNetwork`` (training's acting and validation): the live network, its weights inputs
   of the graph (never frozen), so every SGD step or loaded checkpoint is seen by the next call; in
@@ -136,4 +137,8 @@ class FrozenValueNetwork(_ChunkedCompiled):
             # a new shape); `torch.compile(options={"freezing": True})` does not reach that check (torch
             # 2.13), so the weights would stay graph inputs and nothing would be packed or fused.
             stack.enter_context(inductor_config.patch(freezing=True))
+            # The graph's wrapper in C++ rather than Python: a chunk runs ~20 kernels, and their
+            # calls from Python cost ~5% of a bfloat16 chunk (float32 chunks are slow enough not to
+            # notice). Each new shape compiles ~2 s longer.
+            stack.enter_context(inductor_config.patch(cpp_wrapper=True))
         return stack

@@ -50,11 +50,14 @@ def robot_centric_features(
     """
     n = entity_position.shape[-2]
     to_goal = robot_goal - robot_position
-    rot = torch.atan2(to_goal[..., 1], to_goal[..., 0])
-    cos = torch.cos(rot)[..., None]  # [..., 1], broadcast over entities
-    sin = torch.sin(rot)[..., None]
-
     d_g = torch.linalg.vector_norm(to_goal, dim=-1)
+    # cos and sin of atan2(gy - py, gx - px) as the unit vector to the goal: the same rotation without
+    # the trigonometry, which a compiled lookahead would otherwise recompute for every entity row.
+    on_goal = d_g == 0
+    safe_d_g = torch.where(on_goal, torch.ones_like(d_g), d_g)
+    cos = torch.where(on_goal, torch.ones_like(d_g), to_goal[..., 0] / safe_d_g)[..., None]  # [..., 1]
+    sin = torch.where(on_goal, torch.zeros_like(d_g), to_goal[..., 1] / safe_d_g)[..., None]
+
     vx = robot_velocity[..., 0] * cos[..., 0] + robot_velocity[..., 1] * sin[..., 0]
     vy = robot_velocity[..., 1] * cos[..., 0] - robot_velocity[..., 0] * sin[..., 0]
     robot = torch.stack([d_g, robot_v_pref, torch.zeros_like(d_g), robot_radius, vx, vy], dim=-1)

@@ -49,17 +49,53 @@ def run_mlp(layers: nn.ModuleList, x: torch.Tensor, last_relu: bool = False) -> 
     return x
 
 
+def float32_head(layer: nn.Linear, x: torch.Tensor) -> torch.Tensor:
+    """``x [..., in] → [..., 1]`` through the width-1 ``layer`` in float32, whatever the precision of
+    ``x`` and of the layers before it (bfloat16 autocast or weights). Eager: a float32 ``linear``.
+    Inside a compiled graph: a product and a sum over ``in``, which Inductor fuses with ``x``'s cast
+    into one reduction, where a width-1 product would be a cast kernel and a matrix-vector call that
+    each read all of ``x``."""
+    weight = layer.weight.float()
+    bias = None if layer.bias is None else layer.bias.float()
+    if torch.compiler.is_compiling():
+        out = (x.float() * weight[0]).sum(dim=-1, keepdim=True)
+        return out if bias is None else out + bias
+    with torch.autocast(x.device.type, enabled=False):
+        return nn.functional.linear(x.float(), weight, bias)
+
+
 def run_value_mlp(layers: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
     """``x [..., in] → [..., 1]``: ``run_mlp`` of a value MLP whose last layer has width 1, that last
-    layer in float32 whatever the precision of the others (bfloat16 autocast or weights). A bfloat16
-    value keeps 8 significant bits, so many of the lookahead's 81 candidate values come out equal and
-    the tie goes to the first action; the float32 head costs nothing (one dot product per state)."""
+    layer in float32 (``float32_head``). A bfloat16 value keeps 8 significant bits, so many of the
+    lookahead's 81 candidate values would come out equal and the tie go to the first action; the
+    float32 head costs nothing (one dot product per state)."""
     if len(layers) > 1:
         x = run_mlp(layers[:-1], x, last_relu=True)
-    head = layers[-1]
-    bias = None if head.bias is None else head.bias.float()
-    with torch.autocast(x.device.type, enabled=False):
-        return nn.functional.linear(x.float(), head.weight.float(), bias)
+    return float32_head(layers[-1], x)
+
+
+# Up to this many entity slots, a compiled graph sums over the entity axis unrolled (below).
+_UNROLLED_ENTITY_SUM = 64
+
+
+def entity_weighted_sum(weights: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """``Σ_i weights[e, i] · values[e, i, :]``: ``weights [E, N]`` (float32), ``values [E, N, D]`` →
+    ``[E, D]`` in ``values``' dtype.
+
+    One ``bmm`` in ``values``' dtype, except inside a compiled graph without gradients (acting and
+    evaluation) with N ≤ 64: there the sum is unrolled over the N slots in float32, and Inductor turns
+    it into one elementwise kernel over ``[E, D]``, where a ``bmm`` is E tiny products and a reduction
+    over the middle axis a strided loop, each about twice as slow on a CPU (in the bfloat16 lookahead
+    the masked mean and the attention-weighted sum took a tenth of the network's time). With gradients
+    the unrolled form's backward made compiled bfloat16 updates 11% slower; in eager code N separate
+    ops cost more in dispatch than they save."""
+    n = values.shape[1]
+    if torch.compiler.is_compiling() and not torch.is_grad_enabled() and n <= _UNROLLED_ENTITY_SUM:
+        total = values[:, 0].float() * weights[:, :1]
+        for i in range(1, n):
+            total = total + values[:, i].float() * weights[:, i : i + 1]
+        return total.to(values.dtype)
+    return torch.bmm(weights[:, None, :].to(values.dtype), values)[:, 0]
 
 
 class SARL(nn.Module):
@@ -68,7 +104,7 @@ class SARL(nn.Module):
     Args:
         input_dim: F, 17 for EB-CADRL (with the entity-type one-hot), 13 for SARL and SARL-GP.
         mlp1: widths of φ_g. mlp2: widths of ψ_h (its last width is the size of c).
-        attention: hidden widths of ψ_α (a final width-1 layer is added).
+        attention: hidden widths of ψ_α, at least one (a final width-1 layer is added).
         mlp3: hidden widths of f_v (a final width-1 layer is added).
         with_global_state: feed [g_i, g_m] to ψ_α (True, the paper) or g_i alone.
         chunk_rows: entity rows per chunk in the forward pass; a speed knob only (bigger inputs are
@@ -86,6 +122,8 @@ class SARL(nn.Module):
         chunk_rows: int = 4096,
     ) -> None:
         super().__init__()
+        if len(attention) == 0:  # ψ_α's first layer sees [g_i, g_m]; its last is the score head
+            raise ValueError("attention must have at least one hidden width, got []")
         self.input_dim = int(input_dim)
         self.entity_type = self.input_dim == TYPED_ENTITY_FEATURES
         self.with_global_state = bool(with_global_state)
@@ -134,16 +172,15 @@ class SARL(nn.Module):
         if self.with_global_state:
             # ψ_α's first layer on [g_i, g_m], split: the g_m half is applied once per joint state.
             count = mask.sum(dim=-1, keepdim=True).clamp_min(1)
-            mean_w = (mask / count)[:, None, :].to(g.dtype)  # [E, 1, N]
-            g_mean = torch.bmm(mean_w, g.view(e, n, g_dim))  # [E, 1, G], masked mean
-            g_mean_term = g_mean @ a0.weight[:, g_dim:].T.to(g_mean.dtype)  # [E, 1, A1]
-            a_hidden.view(e, n, -1).add_(g_mean_term)
-        scores = run_mlp(self.attention[1:], torch.relu_(a_hidden)).view(e, n)
+            g_mean = entity_weighted_sum(mask / count, g.view(e, n, g_dim))  # [E, G], masked mean
+            g_mean_term = g_mean @ a0.weight[:, g_dim:].T.to(g_mean.dtype)  # [E, A1]
+            a_hidden.view(e, n, -1).add_(g_mean_term[:, None])
+        hidden = run_mlp(self.attention[1:-1], torch.relu_(a_hidden), last_relu=True)
+        scores = float32_head(self.attention[-1], hidden).view(e, n)  # float32 logits
 
         h = run_mlp(self.mlp2, g).view(e, n, -1)  # [E, N, C]
 
         # Masked softmax with a finite fill: no NaN even when nothing is present (then weights = 0).
         filled = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
         weights = torch.softmax(filled, dim=-1).masked_fill(~mask, 0.0)  # [E, N]
-        crowd = torch.bmm(weights[:, None, :].to(h.dtype), h)[:, 0]  # [E, C]
-        return crowd, weights
+        return entity_weighted_sum(weights, h), weights  # [E, C], [E, N]
