@@ -91,7 +91,7 @@ def test_lookahead_quick(tmp_path):
     }
     for r in records:
         if r["name"] == "lookahead_gflops":
-            assert r["flops_per_decision"] == pytest.approx(81 * (11_430_200 + 16_200))
+            assert r["flops_per_decision"] == pytest.approx(81 * (10_390_200 + 21_600))
             # one repeat: the median of the rounds' fractions is the ratio of the two medians
             assert r["roof_fraction"] == pytest.approx(r["value"] / r["roof_gflops"])
             assert r["network_gflops"] > 0
@@ -216,16 +216,17 @@ def test_eval_quick(tmp_path):
 
 def test_flop_count_of_the_paper_network():
     net = SARL(17)
-    # Per entity row: φ_g 17·300 + 300·200, ψ_α 200·200 (g_i half) + 200·200 + 200·1, ψ_h 200·200 + 200·100;
-    # per joint state: ψ_α's g_m half 200·200 and f_v 106·300 + 300·200 + 200·200 + 200·1. Two FLOPs each.
-    per_row = 2 * (17 * 300 + 300 * 200 + 3 * 200 * 200 + 200 + 200 * 100)
-    per_state = 2 * (200 * 200 + 106 * 300 + 300 * 200 + 200 * 200 + 200)
+    # Per entity row: φ_g 17·300 + 300·200, ψ_α 200·200 (g_i half) + 200·200 + 200·1, ψ_h's first layer
+    # 200·200; per joint state: ψ_α's g_m half 200·200, ψ_h's last layer 200·100 (after the weighted
+    # sum) and f_v 106·300 + 300·200 + 200·200 + 200·1. Two FLOPs each.
+    per_row = 2 * (17 * 300 + 300 * 200 + 3 * 200 * 200 + 200)
+    per_state = 2 * (200 * 200 + 200 * 100 + 106 * 300 + 300 * 200 + 200 * 200 + 200)
     matmul, total = sarl_flops(net, states=81, entities=27)
-    assert matmul == 81 * (27 * per_row + per_state) == 81 * 11_430_200
-    assert total - matmul == 81 * 2 * 27 * (200 + 100)  # masked mean of g, attention-weighted sum of h
+    assert matmul == 81 * (27 * per_row + per_state) == 81 * 10_390_200
+    assert total - matmul == 81 * 2 * 27 * (200 + 200)  # masked mean of g, weighted sum of ψ_h's hidden
     # Chunking changes how the rows are grouped, never how many there are.
     chunked = sarl_layer_shapes(net, states=1000, entities=27)
-    assert sum(2 * r * i * o for r, i, o in chunked) == 1000 * 11_430_200
+    assert sum(2 * r * i * o for r, i, o in chunked) == 1000 * 10_390_200
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on a machine without CUDA")

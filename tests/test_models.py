@@ -334,6 +334,24 @@ def test_compiled_sarl_gives_the_eager_values_and_attention():
     assert torch.all(a_compiled[2] == 0) and torch.all(a_compiled[1, 5:] == 0)
 
 
+def test_sarl_without_gradients_pools_before_the_last_layer_of_psi_h():
+    """Without gradients SARL applies ψ_h's last (linear) layer after the attention-weighted sum;
+    with gradients it applies ψ_h to every entity. Same values and crowd vectors, an empty crowd's
+    vector 0 in both, up to float32 summation order."""
+    torch.manual_seed(9)
+    net = SARL(17)
+    g = torch.Generator().manual_seed(9)
+    x = _state_rows((5,), 8, 17, g)
+    present = torch.rand(5, 8, generator=g) > 0.3
+    present[3] = False
+    grad_value = net(x, present)
+    with torch.no_grad():
+        value = net(x, present)
+        crowd, _ = net._crowd(x, present)
+    torch.testing.assert_close(value, grad_value.detach(), atol=PAD_TOL, rtol=0)
+    assert torch.all(crowd[3] == 0)
+
+
 @pytest.mark.parametrize("slots", [5, 70])  # unrolled in a compiled graph up to 64 slots, a bmm beyond
 def test_entity_weighted_sum_compiled_and_eager(slots):
     g = torch.Generator().manual_seed(slots)

@@ -240,8 +240,9 @@ def sarl_layer_shapes(net: SARL, states: int, entities: int) -> list[tuple[int, 
     chunks its input (``chunk_rows`` entity rows per chunk, whole joint states).
 
     Per chunk of ``e`` states (``e·N`` entity rows): φ_g (mlp1), ψ_α's first layer on g_i and (with the
-    global state) once per state on g_m, ψ_α's other layers, ψ_h (mlp2); then f_v (mlp3) once on all
-    states. Absent entity slots are computed like present ones, so they count.
+    global state) once per state on g_m, ψ_α's other layers, ψ_h (mlp2) but its last layer, which
+    runs once per state on the attention-weighted sum; then f_v (mlp3) once on all states. Absent
+    entity slots are computed like present ones, so they count.
     """
     chunks = [c.stop - c.start for c in state_chunks(states, net.chunk_rows, entities)]
     g_dim = net.mlp1[-1].out_features
@@ -254,7 +255,8 @@ def sarl_layer_shapes(net: SARL, states: int, entities: int) -> list[tuple[int, 
         if net.with_global_state:
             shapes.append((e, g_dim, a0.out_features))
         shapes += [(rows, layer.in_features, layer.out_features) for layer in net.attention[1:]]
-        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp2]
+        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp2[:-1]]
+        shapes.append((e, net.mlp2[-1].in_features, net.mlp2[-1].out_features))
     shapes += [(states, layer.in_features, layer.out_features) for layer in net.mlp3]
     return shapes
 
@@ -264,11 +266,12 @@ def sarl_flops(net: SARL, states: int, entities: int) -> tuple[int, int]:
 
     matmul: 2·in·out per row of every Linear (``sarl_layer_shapes``). total adds the pooling products:
     the masked mean of g_i (2·N·G per state, with the global state) and the attention-weighted sum of
-    h_i (2·N·C per state). Biases, ReLUs, the softmax and the feature construction are not counted.
-    For EB-CADRL (17 → …, paper widths) and N = 27 that is 11.43 + 0.016 MFLOP per joint state.
+    ψ_h's last hidden layer (2·N·H per state). Biases, ReLUs, the softmax and the feature construction
+    are not counted. For EB-CADRL (17 → …, paper widths) and N = 27 that is 10.39 + 0.022 MFLOP per
+    joint state.
     """
     matmul = sum(2 * r * i * o for r, i, o in sarl_layer_shapes(net, states, entities))
-    g_dim, c_dim = net.mlp1[-1].out_features, net.mlp2[-1].out_features
+    g_dim, c_dim = net.mlp1[-1].out_features, net.mlp2[-1].in_features
     pooling = 2 * entities * c_dim + (2 * entities * g_dim if net.with_global_state else 0)
     return matmul, matmul + states * pooling
 

@@ -3,7 +3,8 @@
 Per entity row x_i (robot state + entity i, see ``features.py``)::
 
     g_i = φ_g(x_i)                 mlp1, ReLU after every layer (the last one too)
-    h_i = ψ_h(g_i)                 mlp2, ReLU between layers only
+    h_i = ψ_h(g_i)                 mlp2, ReLU between layers only (without gradients its last, linear
+                                   layer runs after the weighted sum, once per joint state: same values)
     g_m = masked mean of g_i over present entities
     α_i = ψ_α([g_i, g_m])          attention → 1, ReLU between layers only
     c   = Σ_i softmax(α)_i h_i     softmax over present entities
@@ -178,9 +179,23 @@ class SARL(nn.Module):
         hidden = run_mlp(self.attention[1:-1], torch.relu_(a_hidden), last_relu=True)
         scores = float32_head(self.attention[-1], hidden).view(e, n)  # float32 logits
 
-        h = run_mlp(self.mlp2, g).view(e, n, -1)  # [E, N, C]
-
         # Masked softmax with a finite fill: no NaN even when nothing is present (then weights = 0).
         filled = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
         weights = torch.softmax(filled, dim=-1).masked_fill(~mask, 0.0)  # [E, N]
-        return entity_weighted_sum(weights, h), weights  # [E, C], [E, N]
+        if torch.is_grad_enabled():
+            h = run_mlp(self.mlp2, g).view(e, n, -1)  # [E, N, C]
+            return entity_weighted_sum(weights, h), weights  # [E, C], [E, N]
+
+        # Without gradients (acting, evaluation): ψ_h's last layer is linear, so it commutes with the
+        # weighted sum and runs once per joint state on Σ_i w_i z_i instead of on every entity row (a
+        # tenth of the network's FLOPs; float32 lookahead 10% faster, bfloat16 frozen 5%). Its bias
+        # enters as b·Σ_i w_i: 0 when no entity is present. With gradients this form made compiled
+        # bfloat16 updates 45% slower (Inductor's elementwise kernels, not yet understood), so the
+        # updates keep ψ_h whole.
+        z = run_mlp(self.mlp2[:-1], g, last_relu=True).view(e, n, -1)  # [E, N, H]
+        pooled = entity_weighted_sum(weights, z)  # [E, H]
+        last = self.mlp2[-1]
+        crowd = torch.nn.functional.linear(pooled, last.weight.to(pooled.dtype))  # [E, C]
+        if last.bias is not None:
+            crowd = crowd + (weights.sum(dim=-1, keepdim=True) * last.bias).to(crowd.dtype)
+        return crowd, weights  # [E, C], [E, N]
