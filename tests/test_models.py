@@ -344,12 +344,12 @@ def test_sarl_without_gradients_pools_before_the_last_layer_of_psi_h():
     x = _state_rows((5,), 8, 17, g)
     present = torch.rand(5, 8, generator=g) > 0.3
     present[3] = False
-    grad_value = net(x, present)
+    grad_value, (grad_crowd, _) = net(x, present), net._crowd(x, present)
     with torch.no_grad():
-        value = net(x, present)
-        crowd, _ = net._crowd(x, present)
+        value, (crowd, _) = net(x, present), net._crowd(x, present)
     torch.testing.assert_close(value, grad_value.detach(), atol=PAD_TOL, rtol=0)
-    assert torch.all(crowd[3] == 0)
+    torch.testing.assert_close(crowd, grad_crowd.detach(), atol=PAD_TOL, rtol=0)
+    assert torch.all(crowd[3] == 0) and torch.all(grad_crowd[3] == 0)
 
 
 @pytest.mark.parametrize("slots", [5, 70])  # unrolled in a compiled graph up to 64 slots, a bmm beyond
