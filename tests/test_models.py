@@ -17,8 +17,8 @@ from ebcadrl.models import (
     load_release_checkpoint,
     load_value_network_weights,
 )
-from ebcadrl.models.features import DISTANCE_FEATURE, ROBOT_FEATURES
-from ebcadrl.models.sarl import entity_weighted_sum, float32_head
+from ebcadrl.models.features import DISTANCE_FEATURE, ROBOT_FEATURES, zero_absent
+from ebcadrl.models.sarl import entity_weighted_sum, float32_head, run_mlp
 
 # The authors' values are float32 forward passes of the same weights; only the summation order
 # differs (split attention layer, masked mean), which moves the last bits: ~1e-7 on values ~0.3.
@@ -317,7 +317,8 @@ def test_compiled_sarl_gives_the_eager_values_and_attention():
     """Compiled for inference, SARL sums over the entity slots unrolled and runs its width-1 heads as
     a product and a sum: the same values and attention as eager (its ``bmm`` and float32 ``linear``),
     with absent and NaN-padded rows, up to float32 summation order. (Compiled with gradients, the
-    sums stay ``bmm``: ``test_compiled_updates_give_the_eager_loss_and_gradients`` in test_train.)"""
+    sums are a broadcast product and a sum: ``test_compiled_updates_give_the_eager_loss_and_gradients``
+    in test_train.)"""
     torch.manual_seed(6)
     net = SARL(17)
     g = torch.Generator().manual_seed(6)
@@ -334,34 +335,48 @@ def test_compiled_sarl_gives_the_eager_values_and_attention():
     assert torch.all(a_compiled[2] == 0) and torch.all(a_compiled[1, 5:] == 0)
 
 
-def test_sarl_without_gradients_pools_before_the_last_layer_of_psi_h():
-    """Without gradients SARL applies ψ_h's last (linear) layer after the attention-weighted sum;
-    with gradients it applies ψ_h to every entity. Same values and crowd vectors, an empty crowd's
-    vector 0 in both, up to float32 summation order."""
+def test_sarl_pools_before_the_last_layer_of_psi_h():
+    """SARL applies ψ_h's last (linear) layer after the attention-weighted sum, once per joint state:
+    the crowd vector is the textbook Σ_i w_i ψ_h(g_i) (ψ_h on every entity), with and without
+    gradients, and an empty crowd's vector is exactly 0, up to float32 summation order."""
     torch.manual_seed(9)
     net = SARL(17)
     g = torch.Generator().manual_seed(9)
     x = _state_rows((5,), 8, 17, g)
     present = torch.rand(5, 8, generator=g) > 0.3
     present[3] = False
-    grad_value, (grad_crowd, _) = net(x, present), net._crowd(x, present)
+    grad_crowd, weights = net._crowd(x, present)
     with torch.no_grad():
-        value, (crowd, _) = net(x, present), net._crowd(x, present)
-    torch.testing.assert_close(value, grad_value.detach(), atol=PAD_TOL, rtol=0)
-    torch.testing.assert_close(crowd, grad_crowd.detach(), atol=PAD_TOL, rtol=0)
+        crowd, _ = net._crowd(x, present)
+        rows = run_mlp(net.mlp1, zero_absent(x, present).reshape(40, 17), last_relu=True)
+        textbook = (weights[..., None] * run_mlp(net.mlp2, rows).view(5, 8, -1)).sum(1)
+    torch.testing.assert_close(crowd, textbook, atol=PAD_TOL, rtol=0)
+    torch.testing.assert_close(grad_crowd.detach(), textbook, atol=PAD_TOL, rtol=0)
     assert torch.all(crowd[3] == 0) and torch.all(grad_crowd[3] == 0)
 
 
-@pytest.mark.parametrize("slots", [5, 70])  # unrolled in a compiled graph up to 64 slots, a bmm beyond
+@pytest.mark.parametrize("slots", [5, 70])  # unrolled in an inference graph up to 64 slots
 def test_entity_weighted_sum_compiled_and_eager(slots):
+    """The weighted sum and its gradients are the textbook ones in every form: eager (``bmm``),
+    compiled for inference (unrolled up to 64 slots, a product and a sum beyond) and compiled with
+    gradients (a product and a sum)."""
     g = torch.Generator().manual_seed(slots)
     weights = torch.softmax(torch.randn(3, slots, generator=g), dim=-1)
     values = torch.randn(3, slots, 8, generator=g)
     expected = (weights[..., None] * values).sum(1)
     torch.testing.assert_close(entity_weighted_sum(weights, values), expected, atol=PAD_TOL, rtol=0)
-    with torch.no_grad():  # the unrolled form is for inference
+    with torch.no_grad():
         compiled = torch.compile(entity_weighted_sum, dynamic=False)(weights, values)
     torch.testing.assert_close(compiled, expected, atol=PAD_TOL, rtol=0)
+
+    def grads(fn):
+        w, v = weights.clone().requires_grad_(), values.clone().requires_grad_()
+        fn(w, v).square().sum().backward()
+        return w.grad, v.grad
+
+    for got, want in zip(grads(torch.compile(entity_weighted_sum, dynamic=False)),
+                         grads(lambda w, v: (w[..., None] * v).sum(1)), strict=True):
+        torch.testing.assert_close(got, want, atol=PAD_TOL, rtol=0)
 
 
 def test_float32_head_is_float32_under_bfloat16_autocast():

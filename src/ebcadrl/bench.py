@@ -236,9 +236,8 @@ def run_sim(opts: BenchOptions) -> list[dict]:
 
 def sarl_layer_shapes(net: SARL, states: int, entities: int) -> list[tuple[int, int, int]]:
     """The matrix products of ``net`` on ``states`` joint states of ``entities`` slots, as
-    ``(rows, in, out)`` triples in the order the forward pass runs them without gradients (as in the
-    lookahead), chunked as ``SARL.forward`` chunks its input (``chunk_rows`` entity rows per chunk,
-    whole joint states).
+    ``(rows, in, out)`` triples in the order the forward pass runs them, chunked as ``SARL.forward``
+    chunks its input (``chunk_rows`` entity rows per chunk, whole joint states).
 
     Per chunk of ``e`` states (``e·N`` entity rows): φ_g (mlp1), ψ_α's first layer on g_i and (with the
     global state) once per state on g_m, ψ_α's other layers, ψ_h (mlp2) but its last layer, which

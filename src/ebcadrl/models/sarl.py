@@ -3,8 +3,8 @@
 Per entity row x_i (robot state + entity i, see ``features.py``)::
 
     g_i = φ_g(x_i)                 mlp1, ReLU after every layer (the last one too)
-    h_i = ψ_h(g_i)                 mlp2, ReLU between layers only (without gradients its last, linear
-                                   layer runs after the weighted sum, once per joint state: same values)
+    h_i = ψ_h(g_i)                 mlp2, ReLU between layers only (its last, linear layer runs after
+                                   the weighted sum, once per joint state: same values)
     g_m = masked mean of g_i over present entities
     α_i = ψ_α([g_i, g_m])          attention → 1, ReLU between layers only
     c   = Σ_i softmax(α)_i h_i     softmax over present entities
@@ -83,20 +83,28 @@ def entity_weighted_sum(weights: torch.Tensor, values: torch.Tensor) -> torch.Te
     """``Σ_i weights[e, i] · values[e, i, :]``: ``weights [E, N]`` (float32), ``values [E, N, D]`` →
     ``[E, D]`` in ``values``' dtype.
 
-    One ``bmm`` in ``values``' dtype, except inside a compiled graph without gradients (acting and
-    evaluation) with N ≤ 64: there the sum is unrolled over the N slots in float32, and Inductor turns
-    it into one elementwise kernel over ``[E, D]``, where a ``bmm`` is E tiny products and a reduction
-    over the middle axis a strided loop, each about twice as slow on a CPU (in the bfloat16 lookahead
-    the masked mean and the attention-weighted sum took a tenth of the network's time). With gradients
-    the unrolled form's backward made compiled bfloat16 updates 11% slower; in eager code N separate
-    ops cost more in dispatch than they save."""
+    Eager: one ``bmm`` in ``values``' dtype (N separate ops would cost more in dispatch than they
+    save). Inside a compiled graph the sum runs in float32, in the form Inductor turns into fast
+    kernels on a CPU:
+
+    * without gradients (acting, evaluation) and N ≤ 64, unrolled over the N slots: one elementwise
+      kernel over ``[E, D]``, where a ``bmm`` is E tiny products and a reduction over the middle axis a
+      strided loop, each about twice as slow (in the bfloat16 lookahead the two entity sums took a
+      tenth of the network's time);
+    * with gradients (compiled updates), a broadcast product summed over the slots: its backward is
+      a broadcast product and a row reduction. A ``bmm``'s backward became two fused kernels with a
+      strided inner loop that cost 6.4 ms of a 21 ms bfloat16 update on the paper-size network; the
+      unrolled form's backward made the updates 11% slower than the ``bmm``.
+    """
     n = values.shape[1]
-    if torch.compiler.is_compiling() and not torch.is_grad_enabled() and n <= _UNROLLED_ENTITY_SUM:
-        total = values[:, 0].float() * weights[:, :1]
-        for i in range(1, n):
-            total = total + values[:, i].float() * weights[:, i : i + 1]
-        return total.to(values.dtype)
-    return torch.bmm(weights[:, None, :].to(values.dtype), values)[:, 0]
+    if not torch.compiler.is_compiling():
+        return torch.bmm(weights[:, None, :].to(values.dtype), values)[:, 0]
+    if torch.is_grad_enabled() or n > _UNROLLED_ENTITY_SUM:
+        return (values.float() * weights[..., None]).sum(dim=1).to(values.dtype)
+    total = values[:, 0].float() * weights[:, :1]
+    for i in range(1, n):
+        total = total + values[:, i].float() * weights[:, i : i + 1]
+    return total.to(values.dtype)
 
 
 class SARL(nn.Module):
@@ -182,16 +190,11 @@ class SARL(nn.Module):
         # Masked softmax with a finite fill: no NaN even when nothing is present (then weights = 0).
         filled = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
         weights = torch.softmax(filled, dim=-1).masked_fill(~mask, 0.0)  # [E, N]
-        if torch.is_grad_enabled():
-            h = run_mlp(self.mlp2, g).view(e, n, -1)  # [E, N, C]
-            return entity_weighted_sum(weights, h), weights  # [E, C], [E, N]
 
-        # Without gradients (acting, evaluation): ψ_h's last layer is linear, so it commutes with the
-        # weighted sum and runs once per joint state on Σ_i w_i z_i instead of on every entity row (a
-        # tenth of the network's FLOPs; float32 lookahead 10% faster, bfloat16 frozen 5%). Its bias
-        # enters as b·Σ_i w_i: 0 when no entity is present. With gradients this form made compiled
-        # bfloat16 updates 45% slower (Inductor's elementwise kernels, not yet understood), so the
-        # updates keep ψ_h whole.
+        # ψ_h's last layer is linear, so it commutes with the weighted sum and runs once per joint
+        # state on Σ_i w_i z_i instead of on every entity row: a tenth of the network's FLOPs (float32
+        # lookahead 10% faster, bfloat16 frozen 5%). Its bias enters as b·Σ_i w_i: 0 when no entity is
+        # present.
         z = run_mlp(self.mlp2[:-1], g, last_relu=True).view(e, n, -1)  # [E, N, H]
         pooled = entity_weighted_sum(weights, z)  # [E, H]
         last = self.mlp2[-1]
