@@ -75,7 +75,7 @@ def run_value_mlp(layers: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
     return float32_head(layers[-1], x)
 
 
-# Up to this many entity slots, a compiled graph sums over the entity axis unrolled (below).
+# Up to this many entity slots, a compiled inference graph sums over the entity axis unrolled (below).
 _UNROLLED_ENTITY_SUM = 64
 
 
