@@ -15,6 +15,7 @@ from torchrl.modules import EGreedyModule
 
 from ebcadrl.models import SARL, load_release_checkpoint, robot_centric_features
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
+from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.policy.actions import holonomic_actions
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
@@ -246,14 +247,21 @@ def test_bfloat16_close_to_float32(recorded, recorded_lookahead):
     assert (choice == f32.argmax(-1)).float().mean() >= 0.25
 
 
-# bfloat16 compiles a frozen graph, never cached on disk (~30 s cold on CI): opt-in, to keep the suite short.
-@pytest.mark.parametrize("precision", ["float32", pytest.param("bfloat16", marks=pytest.mark.slow)])
-def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_lookahead, precision):
+# bfloat16 through Inductor compiles a frozen graph, never cached on disk (~30 s cold on CI): opt-in,
+# to keep the suite short. The AMX kernel compiles nothing per shape.
+@pytest.mark.parametrize("precision, kernel", [
+    ("float32", "inductor"),
+    pytest.param("bfloat16", "inductor", marks=pytest.mark.slow),
+    pytest.param("bfloat16", "amx", marks=pytest.mark.skipif(
+        amx_unavailable() is not None, reason=f"the AMX kernel cannot run here: {amx_unavailable()}")),
+])
+def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_lookahead, precision, kernel):
     """``policy.compile`` (``FrozenValueNetwork``: torch.compile in chunks of joint states, bfloat16
-    with frozen weights; compiled features) on the recorded states: float32 keeps the eager tolerances
-    (values to VALUE_TOL, the recorded actions), bfloat16 the bounds of ``test_bfloat16_close_to_float32``
-    (weights cast once instead of per call)."""
-    frozen = FrozenValueNetwork(recorded["net"], precision)
+    with frozen weights, or bfloat16 through the fused AMX kernel; compiled features) on the recorded
+    states: float32 keeps the eager tolerances (values to VALUE_TOL, the recorded actions), bfloat16 the
+    bounds of ``test_bfloat16_close_to_float32`` (weights cast once instead of per call)."""
+    frozen = FrozenValueNetwork(recorded["net"], precision, kernel=kernel)
+    assert frozen.kernel == kernel
     policy = make_policy(frozen, compile_candidates=True)
     with torch.no_grad():
         _, next_value, value = policy.candidate_values(recorded["obs"])

@@ -13,7 +13,8 @@ Sections (each prints a table and adds records to ``--json``):
   updating in ``--update-precision``, from ``--weights`` (e.g. the authors' network) or a random start.
 * ``eval``: env-steps/s of greedy evaluation (``evaluate_policy``) on the test split.
 
-``--compile`` adds the compiled variants (ORCA, ``policy.compile``) beside the eager ones and makes the
+``--compile`` adds the compiled variants (ORCA, ``policy.compile``: the frozen network through Inductor
+and, in bfloat16 on a CPU with AMX, through the fused AMX kernel) beside the eager ones and makes the
 train section's updates and acting compiled (``algo.compile``, ``policy.compile``).
 
 Every record is ``{"name", "batch", "value", "unit", "device", "precision", ...extras}``; ``vs_b1`` is
@@ -45,6 +46,7 @@ from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.features import state_chunks
+from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.models.sarl import SARL
 from ebcadrl.sim.orca_bench import benchmark_orca
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
@@ -321,7 +323,8 @@ class ForwardTimer:
             handle.remove()
 
 
-def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bool = False) -> list[dict]:
+def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bool = False,
+                    kernel: str = "inductor") -> list[dict]:
     """Decisions/s of ``OneStepLookahead`` (one decision: one env's action chosen among the 81) with
     the paper-size EB-CADRL network on ``batch`` default scenes; the network's FLOP rate over the whole
     decision (network FLOPs per decision × decisions/s) and inside its own forward calls; the share of
@@ -329,14 +332,14 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bo
     the ``torch.mm`` roof of the network's layer shapes in ``precision``, timed in repeats alternating
     with the lookahead's; ``roof_fraction`` is the median over those rounds of each round's fraction.
     ``compiled``: act with the frozen compiled copy of ``policy.compile`` (``FrozenValueNetwork``)
-    instead of eager autocast."""
+    instead of eager autocast, run by ``kernel`` (``inductor`` or, bfloat16 only, ``amx``)."""
     cfg = Config()
     cfg.policy.precision = precision
     env = make_env(cfg, split="train", num_envs=batch, device=opts.device)
     net = make_value_network(cfg, opts.device).eval()
     if not isinstance(net, SARL):
         raise TypeError(f"the lookahead bench expects the SARL/EB-CADRL network, got {type(net).__name__}")
-    acting = FrozenValueNetwork(net, precision) if compiled else net
+    acting = FrozenValueNetwork(net, precision, kernel=kernel) if compiled else net
     lookahead = make_lookahead(cfg, acting, env)
     td = env.reset()
     actions, entities = env.actions.shape[0], env.num_entities
@@ -369,6 +372,8 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bo
     fraction = statistics.median(per_decision * d / (roof_flops * r)
                                  for d, r in zip(info.pop("rates"), roof_info["rates"], strict=True))
     shape = {"actions": actions, "entities": entities, "compiled": compiled}
+    if compiled:
+        shape["kernel"] = kernel
     return [
         record("lookahead_decisions_per_s", batch, decisions_per_s, "decisions/s", opts, precision,
                **shape, **info, network_share=timer.seconds / wall[0]),
@@ -381,14 +386,29 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bo
     ]
 
 
+def lookahead_variants(compile: bool, device: torch.device) -> list[tuple[str, bool, str]]:
+    """``(precision, compiled, kernel)`` of the lookahead section: eager float32 and bfloat16; with
+    ``compile`` also both through Inductor, and on a CPU with AMX bfloat16 through the AMX kernel."""
+    variants = [(p, False, "eager") for p in PRECISIONS]
+    if compile:
+        variants += [(p, True, "inductor") for p in PRECISIONS]
+        reason = "it runs on the CPU only" if device.type != "cpu" else amx_unavailable()
+        if reason is None:
+            variants.append(("bfloat16", True, "amx"))
+        else:
+            progress("lookahead", f"no AMX kernel variant: {reason}")
+    return variants
+
+
 def run_lookahead(opts: BenchOptions) -> list[dict]:
     """The ``lookahead`` section: each batch size in float32 and bfloat16 autocast (and, with
-    ``--compile``, with the frozen compiled network in each precision)."""
+    ``--compile``, with the frozen network through Inductor in each precision and through the AMX
+    kernel in bfloat16)."""
     records = []
-    for precision, compiled in itertools.product(PRECISIONS, (False, True) if opts.compile else (False,)):
+    for precision, compiled, kernel in lookahead_variants(opts.compile, opts.device):
         for batch in opts.section_batches("lookahead"):
-            recs = bench_lookahead(batch, precision, opts, compiled)
-            label = f"{precision}{' compiled' if compiled else ''}"
+            recs = bench_lookahead(batch, precision, opts, compiled, kernel)
+            label = f"{precision}{f' {kernel}' if compiled else ''}"
             progress("lookahead", f"{label} B={batch}: {recs[0]['value']:.3g} decisions/s, "
                      f"{recs[1]['value']:.3g} GFLOP/s (mm roof {recs[2]['value']:.3g})")
             records += recs
@@ -662,6 +682,7 @@ def bench_eval(num_envs: int, opts: BenchOptions, compiled: bool = False) -> dic
     env = make_env(cfg, split="test", num_envs=num_envs, device=opts.device)
     net = make_value_network(cfg, opts.device).eval()
     acting = FrozenValueNetwork(net, opts.precision) if compiled else net
+    kernel = {"kernel": acting.kernel} if compiled else {}
     lookahead = make_lookahead(cfg, acting, env)
     episodes = num_envs * opts.eval_rounds
     discount = discount_of(cfg)
@@ -675,7 +696,8 @@ def bench_eval(num_envs: int, opts: BenchOptions, compiled: bool = False) -> dic
     sync(opts.device)
     elapsed = time.perf_counter() - t0
     return record("eval_env_steps_per_s", num_envs, summary["env_steps"] / elapsed, "env-steps/s", opts,
-                  opts.precision, compiled=compiled, episodes=episodes, env_steps=summary["env_steps"],
+                  opts.precision, compiled=compiled, **kernel, episodes=episodes,
+                  env_steps=summary["env_steps"],
                   seconds=elapsed, weights=opts.weights or "random", SR=summary["SR"])
 
 
@@ -702,7 +724,7 @@ RUNNERS = {"sim": run_sim, "lookahead": run_lookahead, "train": run_train, "eval
 def add_serial_ratios(records: list[dict]) -> None:
     """Set ``vs_b1`` = value / (value of the B = 1 record with the same name, precision and device)."""
     def key(r: dict) -> tuple:
-        return r["name"], r["precision"], r["device"], r.get("compiled", False)
+        return r["name"], r["precision"], r["device"], r.get("compiled", False), r.get("kernel")
 
     serial = {key(r): r["value"] for r in records if r["batch"] == 1}
     for r in records:
@@ -714,7 +736,8 @@ def add_serial_ratios(records: list[dict]) -> None:
 def _note(rec: dict) -> str:
     """The table's free-text column for the extras worth reading at a glance."""
     if rec["name"].startswith(("lookahead", "matmul", "eval")) and rec.get("compiled"):
-        return "compiled, frozen weights; " + _plain_note(rec)
+        how = "the AMX kernel" if rec.get("kernel") == "amx" else "compiled"
+        return f"{how}, frozen weights; " + _plain_note(rec)
     if rec["name"] in ("train_env_steps_per_s", "train_run_env_steps_per_s") and rec.get("compiled_acting"):
         return "compiled updates and acting; " + _plain_note(rec)
     if rec["name"] in ("updates_per_s", "train_env_steps_per_s", "train_run_env_steps_per_s") and rec.get(

@@ -250,12 +250,14 @@ class PolicySource:
 
     def value_network(self, device: torch.device) -> nn.Module:
         """The value network with this source's weights, in eval mode; with ``policy.compile`` a
-        compiled copy with frozen weights in ``policy.precision``."""
+        compiled copy with frozen weights in ``policy.precision``, run by ``policy.kernel``."""
         net = make_value_network(self.cfg, device)
         if self.state is not None:
             load_value_network_weights(net, self.state)
         net.eval()
-        return FrozenValueNetwork(net, self.cfg.policy.precision) if self.cfg.policy.compile else net
+        if not self.cfg.policy.compile:
+            return net
+        return FrozenValueNetwork(net, self.cfg.policy.precision, kernel=self.cfg.policy.kernel)
 
     def describe(self) -> str:
         """One line naming the source, for logs."""

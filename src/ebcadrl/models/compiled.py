@@ -9,8 +9,11 @@ one for the last, shorter chunk) serves every batch size.
   needs to come near its matmul roof. In float32 freezing gains nothing measurable (oneDNN's packed
   float32 products are no faster than plain ones here), and a graph with frozen weights is never
   cached on disk, so float32 compiles without it. bfloat16 graphs also get a C++ wrapper (Inductor's
-  ``cpp_wrapper``) instead of a Python one. The compiled copy never sees later updates: build it
-  only where the weights no longer change (``ebcadrl.evaluate``, ``ebcadrl.bench``).
+  ``cpp_wrapper``) instead of a Python one. A SARL / EB-CADRL network in bfloat16 on a CPU with AMX
+  runs instead through one fused C kernel (``kernel="amx"``, ``models.kernels.sarl_amx``), which
+  puts the elementwise work that caps Inductor's graph inside the products' epilogues. The frozen
+  copy never sees later updates: build it only where the weights no longer change
+  (``ebcadrl.evaluate``, ``ebcadrl.bench``).
 * ``CompiledValueNetwork`` (training's acting and validation): the live network, its weights inputs
   of the graph (never frozen), so every SGD step or loaded checkpoint is seen by the next call; in
   bfloat16 the autocast runs inside the graph.
@@ -26,9 +29,14 @@ from torch import nn
 from torch._dynamo import config as dynamo_config
 from torch._inductor import config as inductor_config
 
-from ebcadrl.models.features import state_chunks
+from ebcadrl.models.features import flatten_rows, state_chunks
+from ebcadrl.models.kernels.sarl_amx import AmxSarl, amx_unavailable, unsupported_network
 
-__all__ = ["CompiledValueNetwork", "FrozenValueNetwork"]
+__all__ = ["FROZEN_KERNELS", "CompiledValueNetwork", "FrozenValueNetwork", "frozen_kernel"]
+
+# How a frozen network runs: "inductor" (torch.compile), "amx" (the fused kernel, bfloat16 SARL on a
+# CPU with AMX) or "auto" (amx where it can run, inductor elsewhere).
+FROZEN_KERNELS = ("auto", "inductor", "amx")
 
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 # All instances of one class compile the same code, so they share dynamo's limit on graphs per code
@@ -110,25 +118,54 @@ class CompiledValueNetwork(_ChunkedCompiled):
         self._compiled = torch.compile(_Autocast(network, self.dtype == torch.bfloat16), dynamic=False)
 
 
+def frozen_kernel(network: nn.Module, precision: str, kernel: str = "auto") -> str:
+    """The kernel (``"inductor"`` or ``"amx"``) that ``FrozenValueNetwork(network, precision,
+    kernel)`` runs: ``auto`` takes ``amx`` for a SARL / EB-CADRL network in bfloat16 on a CPU with AMX.
+    Raises ``ValueError`` for an unknown ``kernel`` and, for ``kernel="amx"``, where it cannot run."""
+    if kernel not in FROZEN_KERNELS:
+        raise ValueError(f"kernel must be one of {list(FROZEN_KERNELS)}, got {kernel!r}")
+    if kernel == "inductor":
+        return kernel
+    wrong_precision = None if precision == "bfloat16" else f"precision is {precision!r}, not 'bfloat16'"
+    reasons = [why for why in (wrong_precision, unsupported_network(network), amx_unavailable()) if why]
+    if kernel == "amx" and reasons:
+        raise ValueError(f"kernel='amx' cannot run: {'; '.join(reasons)}")
+    return "inductor" if reasons else "amx"
+
+
 class FrozenValueNetwork(_ChunkedCompiled):
     """``forward(features [..., N, F], present [..., N]) → value [..., 1]`` (float32) of a frozen,
     compiled copy of ``network`` whose weights are cast to ``precision`` (``float32``/``bfloat16``).
 
-    ``network`` must value each joint state on its own (every value network here does): the input is
-    flattened to ``[E, N, F]`` and run in chunks of ``chunk_rows // N`` joint states, the last chunk
-    shorter. Each new chunk shape compiles once (about 10–20 s on a CPU): a lookahead over B envs
-    needs two, and the full chunk is shared by every B. Call it under ``torch.no_grad()`` or
-    ``torch.inference_mode()`` (the lookahead does). Attributes the lookahead reads from value
-    networks (``entity_type``) are forwarded.
+    ``kernel`` (``frozen_kernel``): ``inductor`` flattens the input to ``[E, N, F]`` and runs it
+    through ``torch.compile`` in chunks of ``chunk_rows // N`` joint states, the last chunk shorter
+    (``network`` must value each joint state on its own; every value network here does). Each new
+    chunk shape compiles once (about 10–20 s on a CPU): a lookahead over B envs needs two, and the full
+    chunk is shared by every B. ``amx`` packs the weights for the fused kernel (``AmxSarl``), which
+    compiles nothing per shape. Call it under ``torch.no_grad()`` or ``torch.inference_mode()`` (the
+    lookahead does). Attributes the lookahead reads from value networks (``entity_type``) are
+    forwarded.
     """
 
-    def __init__(self, network: nn.Module, precision: str = "float32", chunk_rows: int = 4096) -> None:
+    def __init__(self, network: nn.Module, precision: str = "float32", chunk_rows: int = 4096,
+                 kernel: str = "auto") -> None:
         super().__init__(precision, chunk_rows, getattr(network, "entity_type", True))
+        self.kernel = frozen_kernel(network, precision, kernel)
         frozen = copy.deepcopy(network).to(self.dtype).eval()
         for p in frozen.parameters():
             p.requires_grad_(False)
         self.network = frozen
-        self._compiled = torch.compile(_CastInputs(frozen, self.dtype), dynamic=False)
+        self._amx = AmxSarl(network) if self.kernel == "amx" else None
+        if self._amx is None:
+            self._compiled = torch.compile(_CastInputs(frozen, self.dtype), dynamic=False)
+
+    def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        if self._amx is None:
+            return super().forward(features, present)
+        if torch.is_grad_enabled():
+            raise RuntimeError(f"{type(self).__name__} is for inference: call it under torch.no_grad()")
+        x, mask, lead = flatten_rows(features, present, self.network.input_dim, type(self).__name__)
+        return self._amx(x, mask).reshape(*lead, 1)
 
     def _compile_settings(self) -> contextlib.ExitStack:
         stack = super()._compile_settings()

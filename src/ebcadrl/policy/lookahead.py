@@ -16,6 +16,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
+from ebcadrl.models.compiled import FROZEN_KERNELS
 from ebcadrl.models.features import robot_centric_features
 from ebcadrl.sim.reward import Outcome, RewardFunction
 from ebcadrl.sim.transition import score_robot_moves
@@ -51,12 +52,17 @@ class PolicyConfig:
     and features compiled too: in evaluation a copy whose weights are frozen
     (``models.compiled.FrozenValueNetwork``), in training the live network
     (``models.compiled.CompiledValueNetwork``), which sees every update.
+    kernel: how evaluation's frozen copy runs (``models.compiled.frozen_kernel``): ``auto`` takes the
+    fused AMX kernel for a SARL / EB-CADRL network in bfloat16 on a CPU with AMX and Inductor
+    elsewhere; ``amx`` insists on the kernel (an error where it cannot run), ``inductor`` on
+    torch.compile.
     """
 
     human_model: str = "oracle"
     precision: str = "float32"
     bootstrap_terminal: bool = True
     compile: bool = False
+    kernel: str = "auto"
 
 
 def validate_policy(cfg: PolicyConfig, prefix: str = "policy") -> None:
@@ -67,6 +73,11 @@ def validate_policy(cfg: PolicyConfig, prefix: str = "policy") -> None:
         )
     if cfg.precision not in ("float32", "bfloat16"):
         raise ValueError(f"{prefix}.precision must be 'float32' or 'bfloat16', got {cfg.precision!r}")
+    if cfg.kernel not in FROZEN_KERNELS:
+        raise ValueError(f"{prefix}.kernel must be one of {list(FROZEN_KERNELS)}, got {cfg.kernel!r}")
+    if cfg.kernel == "amx" and cfg.precision != "bfloat16":
+        raise ValueError(f"{prefix}.kernel 'amx' runs bfloat16 only: set {prefix}.precision=bfloat16 "
+                         f"(got {cfg.precision!r}) or {prefix}.kernel=auto")
 
 
 def candidate_inputs(
