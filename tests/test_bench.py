@@ -16,7 +16,9 @@ import pytest
 import torch
 
 from ebcadrl.bench import (
+    bench_lookahead,
     build_parser,
+    lookahead_variants,
     main,
     options_from_args,
     sarl_flops,
@@ -27,6 +29,7 @@ from ebcadrl.bench import (
 )
 from ebcadrl.config import Config
 from ebcadrl.models import SARL
+from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 
 FIELDS = ("name", "batch", "value", "unit", "device", "precision")
 UNITS = {
@@ -97,6 +100,30 @@ def test_lookahead_quick(tmp_path):
             assert r["network_gflops"] > 0
         if r["name"] == "lookahead_decisions_per_s":
             assert 0 < r["network_share"] <= 1
+
+
+def test_lookahead_variants_add_the_kernels_with_compile():
+    """Eager float32 and bfloat16; ``--compile`` adds both through Inductor, and the AMX kernel in
+    bfloat16 on a CPU where it can run (never on CUDA)."""
+    eager = [("float32", False, "eager"), ("bfloat16", False, "eager")]
+    inductor = [("float32", True, "inductor"), ("bfloat16", True, "inductor")]
+    amx = [("bfloat16", True, "amx")] if amx_unavailable() is None else []
+    assert lookahead_variants(False, torch.device("cpu")) == eager
+    assert lookahead_variants(True, torch.device("cpu")) == eager + inductor + amx
+    assert lookahead_variants(True, torch.device("cuda")) == eager + inductor
+
+
+@pytest.mark.skipif(amx_unavailable() is not None,
+                    reason=f"the AMX kernel cannot run here: {amx_unavailable()}")
+def test_lookahead_through_the_amx_kernel():
+    """The AMX variant's records name their kernel and carry the roof fraction like the others."""
+    opts = options_from_args(build_parser().parse_args(["lookahead", "--quick", "--repeats", "1"]))
+    records = bench_lookahead(4, "bfloat16", opts, compiled=True, kernel="amx")
+    names = ["lookahead_decisions_per_s", "lookahead_gflops", "matmul_roof_gflops"]
+    assert [r["name"] for r in records] == names
+    assert all(r["kernel"] == "amx" and r["compiled"] and r["precision"] == "bfloat16" for r in records)
+    assert records[0]["value"] > 0 and 0 < records[0]["network_share"] <= 1
+    assert records[1]["roof_fraction"] == pytest.approx(records[1]["value"] / records[1]["roof_gflops"])
 
 
 def test_train_quick(tmp_path):

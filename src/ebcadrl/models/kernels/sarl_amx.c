@@ -258,9 +258,10 @@ static void block(const net_t* net, workspace_t* ws, const float* x, const uint8
     const int64_t F = net->input_dim, W = ws->width, R = S * N;
 
     /* inputs in bfloat16, absent rows 0; the robot's columns from each state's first present row */
+    const int64_t x_width = net->mlp1[0].kp; /* what the first product reads */
     for (int64_t r = 0; r < R; ++r) {
         uint16_t* row = ws->x + r * W;
-        memset(row, 0, W * sizeof(uint16_t));
+        memset(row, 0, x_width * sizeof(uint16_t));
         if (!present[r]) continue;
         for (int64_t c = 0; c < F; c += 16) {
             const __mmask16 m = F - c >= 16 ? 0xffff : (__mmask16)((1u << (F - c)) - 1u);
