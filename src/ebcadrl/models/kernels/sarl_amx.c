@@ -252,122 +252,127 @@ static uint16_t* run_chain(workspace_t* ws, const layer_t* layers, int64_t count
     return in;
 }
 
-/* Values of joint states [0, S) of a block: x [S, N, F] float32, present [S, N]. */
-static void block(const net_t* net, workspace_t* ws, const float* x, const uint8_t* present, int64_t S, int64_t N,
-                  float* value) {
-    const int64_t F = net->input_dim, W = ws->width, R = S * N;
+/* The first min(n, 16) of 16 lanes. */
+static inline __mmask16 lanes(int64_t n) { return n >= 16 ? (__mmask16)0xffff : (__mmask16)((1u << n) - 1u); }
 
-    /* inputs in bfloat16, absent rows 0; the robot's columns from each state's first present row */
-    const int64_t x_width = net->mlp1[0].kp; /* what the first product reads */
+/* count float32 values from src to bfloat16 at dst. */
+static void to_bf16(uint16_t* dst, const float* src, int64_t count) {
+    for (int64_t c = 0; c < count; c += 16)
+        _mm256_mask_storeu_epi16(dst + c, lanes(count - c), f32_to_bf16(_mm512_maskz_loadu_ps(lanes(count - c), src + c)));
+}
+
+/* Stage 1: the block's entity rows in bfloat16, absent rows 0 (what the first product reads). */
+static void load_rows(const net_t* net, workspace_t* ws, const float* x, const uint8_t* present, int64_t R) {
+    const int64_t F = net->input_dim, width = net->mlp1[0].kp;
     for (int64_t r = 0; r < R; ++r) {
-        uint16_t* row = ws->x + r * W;
-        memset(row, 0, x_width * sizeof(uint16_t));
-        if (!present[r]) continue;
-        for (int64_t c = 0; c < F; c += 16) {
-            const __mmask16 m = F - c >= 16 ? 0xffff : (__mmask16)((1u << (F - c)) - 1u);
-            _mm256_mask_storeu_epi16(row + c, m, f32_to_bf16(_mm512_maskz_loadu_ps(m, x + r * F + c)));
+        uint16_t* row = ws->x + r * ws->width;
+        memset(row, 0, width * sizeof(uint16_t));
+        if (present[r]) to_bf16(row, x + r * F, F);
+    }
+}
+
+/* Stage 2: per state, g_m (the masked mean of g, summed in float32, rounded to bfloat16) times
+   psi_alpha's g_m half: ws->term [S, W] float32, added to each entity row by the next product. */
+static void global_term(const net_t* net, workspace_t* ws, const uint16_t* g, const uint8_t* present, int64_t S,
+                        int64_t N) {
+    const int64_t W = ws->width, g_dim = net->mlp1[net->n_mlp1 - 1].out;
+    for (int64_t s = 0; s < S; ++s) {
+        int64_t count = 0;
+        for (int64_t i = 0; i < N; ++i) count += present[s * N + i] != 0;
+        const __m512 inv = _mm512_set1_ps(1.0f / (float)(count > 0 ? count : 1));
+        uint16_t* mean = ws->mean + s * W;
+        memset(mean, 0, W * sizeof(uint16_t));
+        for (int64_t c = 0; c < g_dim; c += 16) {
+            const __mmask16 m = lanes(g_dim - c);
+            __m512 sum = _mm512_setzero_ps();
+            for (int64_t i = 0; i < N; ++i)
+                if (present[s * N + i])
+                    sum = _mm512_add_ps(sum, bf16_to_f32(_mm256_maskz_loadu_epi16(m, g + (s * N + i) * W + c)));
+            _mm256_mask_storeu_epi16(mean + c, m, f32_to_bf16(_mm512_mul_ps(sum, inv)));
         }
     }
+    epilogue_t term = {0};
+    term.kind = STORE_F32; term.out = ws->term; term.out_ld = W;
+    product(ws->mean, W, S, &net->att_m, &term);
+}
 
-    /* phi_g */
-    uint16_t* g = run_chain(ws, net->mlp1, net->n_mlp1, ws->x, R, ws->g);
-    const int64_t g_dim = net->mlp1[net->n_mlp1 - 1].out;
-
-    /* g_m (masked mean, float32 sum, rounded to bfloat16) and its term of psi_alpha's first layer */
-    const layer_t* att_last = net->n_att_mid ? &net->att_mid[net->n_att_mid - 1] : &net->att_g;
-    epilogue_t first = store(NULL, W, &net->att_g, 1);
-    if (net->with_global_state) {
-        for (int64_t s = 0; s < S; ++s) {
-            int64_t count = 0;
-            for (int64_t i = 0; i < N; ++i) count += present[s * N + i] != 0;
-            const float inv = 1.0f / (float)(count > 0 ? count : 1);
-            uint16_t* mean = ws->mean + s * W;
-            memset(mean, 0, W * sizeof(uint16_t));
-            for (int64_t c = 0; c < g_dim; c += 16) {
-                const __mmask16 m = g_dim - c >= 16 ? 0xffff : (__mmask16)((1u << (g_dim - c)) - 1u);
-                __m512 sum = _mm512_setzero_ps();
-                for (int64_t i = 0; i < N; ++i)
-                    if (present[s * N + i])
-                        sum = _mm512_add_ps(sum, bf16_to_f32(_mm256_maskz_loadu_epi16(m, g + (s * N + i) * W + c)));
-                _mm256_mask_storeu_epi16(mean + c, m, f32_to_bf16(_mm512_mul_ps(sum, _mm512_set1_ps(inv))));
-            }
-        }
-        epilogue_t t = {0};
-        t.kind = STORE_F32; t.out = ws->term; t.out_ld = W;
-        product(ws->mean, W, S, &net->att_m, &t);
-        first.addend = ws->term; first.addend_ld = W; first.group = N;
-    }
-
-    /* psi_alpha, its last hidden layer's epilogue scoring each row */
+/* Stage 3: psi_alpha on every row (its last hidden layer's epilogue computing the scores), then the
+   masked softmax per state: ws->weight [S * N] (0 for absent rows; all 0 when none is present) and
+   ws->weight_sum [S]. */
+static void attention_weights(const net_t* net, workspace_t* ws, const uint16_t* g, const uint8_t* present,
+                              int64_t S, int64_t N) {
+    const int64_t W = ws->width, R = S * N;
+    const layer_t* last = net->n_att_mid ? &net->att_mid[net->n_att_mid - 1] : &net->att_g;
     for (int64_t r = 0; r < R; ++r) ws->score[r] = net->att_head_b;
     epilogue_t score = {0};
-    score.kind = SCORE; score.relu = 1; score.bias = att_last->b; score.head = net->att_head; score.score = ws->score;
+    score.kind = SCORE; score.relu = 1; score.bias = last->b; score.head = net->att_head; score.score = ws->score;
+    epilogue_t first = store(ws->h[0], W, &net->att_g, 1);
+    if (net->with_global_state) {
+        epilogue_t* takes_term = net->n_att_mid ? &first : &score;
+        takes_term->addend = ws->term; takes_term->addend_ld = W; takes_term->group = N;
+    }
     if (net->n_att_mid == 0) {
-        score.addend = first.addend; score.addend_ld = first.addend_ld; score.group = first.group;
         product(g, W, R, &net->att_g, &score);
     } else {
-        first.out = ws->h[0];
         product(g, W, R, &net->att_g, &first);
-        uint16_t* hidden = run_chain(ws, net->att_mid, net->n_att_mid - 1, ws->h[0], R, NULL);
-        product(hidden, W, R, att_last, &score);
+        const uint16_t* hidden = run_chain(ws, net->att_mid, net->n_att_mid - 1, ws->h[0], R, NULL);
+        product(hidden, W, R, last, &score);
     }
 
-    /* masked softmax over each state's present rows (weights 0 when none is present) */
     for (int64_t s = 0; s < S; ++s) {
         const uint8_t* p = present + s * N;
-        float* w = ws->weight + s * N;
         const float* sc = ws->score + s * N;
-        float top = -INFINITY, total = 0.0f;
+        float* w = ws->weight + s * N;
+        float top = -INFINITY, total = 0.0f, sum = 0.0f;
         for (int64_t i = 0; i < N; ++i) if (p[i] && sc[i] > top) top = sc[i];
         for (int64_t i = 0; i < N; ++i) { w[i] = p[i] ? expf(sc[i] - top) : 0.0f; total += w[i]; }
-        float wsum = 0.0f;
-        for (int64_t i = 0; i < N; ++i) { w[i] = total > 0.0f ? w[i] / total : 0.0f; wsum += w[i]; }
-        ws->weight_sum[s] = wsum;
+        for (int64_t i = 0; i < N; ++i) { w[i] = total > 0.0f ? w[i] / total : 0.0f; sum += w[i]; }
+        ws->weight_sum[s] = sum;
     }
+}
 
-    /* psi_h's hidden layers, the last one's epilogue accumulating the weighted sum */
-    const int64_t h_dim = net->mlp2_last.in;
+/* Stage 4: the attention-weighted sum of psi_h's last hidden layer (its epilogue accumulating it in
+   float32; of g itself when psi_h has one layer), rounded to bfloat16: ws->mean [S, W]. */
+static void pool(const net_t* net, workspace_t* ws, uint16_t* g, int64_t S, int64_t N) {
+    const int64_t W = ws->width, R = S * N, h_dim = net->mlp2_last.in;
     memset(ws->pooled, 0, S * W * sizeof(float));
     if (net->n_mlp2_hidden == 0) {
         for (int64_t r = 0; r < R; ++r) {
             if (ws->weight[r] == 0.0f) continue;
             float* p = ws->pooled + (r / N) * W;
-            for (int64_t c = 0; c < h_dim; ++c) {
-                uint32_t bits = (uint32_t)g[r * W + c] << 16;
-                float v;
-                memcpy(&v, &bits, 4);
-                p[c] += ws->weight[r] * v;
+            const __m512 w = _mm512_set1_ps(ws->weight[r]);
+            for (int64_t c = 0; c < h_dim; c += 16) {
+                const __mmask16 m = lanes(h_dim - c);
+                const __m512 v = bf16_to_f32(_mm256_maskz_loadu_epi16(m, g + r * W + c));
+                _mm512_mask_storeu_ps(p + c, m, _mm512_fmadd_ps(w, v, _mm512_maskz_loadu_ps(m, p + c)));
             }
         }
     } else {
-        const layer_t* z_layer = &net->mlp2_hidden[net->n_mlp2_hidden - 1];
-        uint16_t* hidden = run_chain(ws, net->mlp2_hidden, net->n_mlp2_hidden - 1, g, R, NULL);
-        epilogue_t pool = {0};
-        pool.kind = POOL; pool.relu = 1; pool.bias = z_layer->b; pool.row_weight = ws->weight;
-        pool.pooled = ws->pooled; pool.pooled_ld = W; pool.group = N;
-        product(hidden, W, R, z_layer, &pool);
+        const layer_t* z = &net->mlp2_hidden[net->n_mlp2_hidden - 1];
+        const uint16_t* hidden = run_chain(ws, net->mlp2_hidden, net->n_mlp2_hidden - 1, g, R, NULL);
+        epilogue_t e = {0};
+        e.kind = POOL; e.relu = 1; e.bias = z->b; e.row_weight = ws->weight;
+        e.pooled = ws->pooled; e.pooled_ld = W; e.group = N;
+        product(hidden, W, R, z, &e);
     }
-
-    /* per state: [robot, psi_h's last layer on the pooled vector] through f_v */
-    const int64_t rf = net->robot_features;
     for (int64_t s = 0; s < S; ++s) {
-        uint16_t* mean = ws->mean + s * W; /* the pooled vector in bfloat16, as the unfused graph rounds it */
-        memset(mean, 0, W * sizeof(uint16_t));
-        for (int64_t c = 0; c < h_dim; c += 16) {
-            const __mmask16 m = h_dim - c >= 16 ? 0xffff : (__mmask16)((1u << (h_dim - c)) - 1u);
-            _mm256_mask_storeu_epi16(mean + c, m, f32_to_bf16(_mm512_maskz_loadu_ps(m, ws->pooled + s * W + c)));
-        }
+        memset(ws->mean + s * W, 0, W * sizeof(uint16_t));
+        to_bf16(ws->mean + s * W, ws->pooled + s * W, h_dim);
+    }
+}
+
+/* Stage 5: per state, f_v on [robot, psi_h's last layer on the pooled vector]: value [S]. The robot's
+   columns come from the state's first present row (row 0 when none is present), as robot_state
+   reads them. */
+static void state_values(const net_t* net, workspace_t* ws, const float* x, const uint8_t* present, int64_t S,
+                         int64_t N, float* value) {
+    const int64_t W = ws->width, rf = net->robot_features;
+    for (int64_t s = 0; s < S; ++s) {
+        int64_t first = 0;
+        while (first < N && !present[s * N + first]) ++first;
         uint16_t* in = ws->state_in + s * W;
         memset(in, 0, W * sizeof(uint16_t));
-        /* the robot's columns from the first present row (row 0 when none is present), in bfloat16 */
-        int64_t first_row = 0;
-        while (first_row < N && !present[s * N + first_row]) ++first_row;
-        if (first_row == N) first_row = 0;
-        const float* robot = x + (s * N + first_row) * F;
-        for (int64_t c = 0; c < rf; c += 16) {
-            const __mmask16 m = rf - c >= 16 ? 0xffff : (__mmask16)((1u << (rf - c)) - 1u);
-            _mm256_mask_storeu_epi16(in + c, m, f32_to_bf16(_mm512_maskz_loadu_ps(m, robot + c)));
-        }
+        to_bf16(in, x + (s * N + (first < N ? first : 0)) * net->input_dim, rf);
     }
     epilogue_t crowd = {0};
     crowd.kind = STORE_BF16; crowd.bias = net->mlp2_last.b; crowd.bias_scale = ws->weight_sum;
@@ -375,12 +380,23 @@ static void block(const net_t* net, workspace_t* ws, const float* x, const uint8
     crowd.out_width = round_up(rf + net->mlp2_last.out, 32) - rf;
     product(ws->mean, W, S, &net->mlp2_last, &crowd);
 
-    const layer_t* v_last = &net->mlp3_hidden[net->n_mlp3_hidden - 1];
-    uint16_t* hidden = run_chain(ws, net->mlp3_hidden, net->n_mlp3_hidden - 1, ws->state_in, S, NULL);
+    const layer_t* last = &net->mlp3_hidden[net->n_mlp3_hidden - 1];
+    const uint16_t* hidden = run_chain(ws, net->mlp3_hidden, net->n_mlp3_hidden - 1, ws->state_in, S, NULL);
     for (int64_t s = 0; s < S; ++s) value[s] = net->mlp3_head_b;
     epilogue_t head = {0};
-    head.kind = SCORE; head.relu = 1; head.bias = v_last->b; head.head = net->mlp3_head; head.score = value;
-    product(hidden, W, S, v_last, &head);
+    head.kind = SCORE; head.relu = 1; head.bias = last->b; head.head = net->mlp3_head; head.score = value;
+    product(hidden, W, S, last, &head);
+}
+
+/* Values of a block's joint states [0, S): x [S, N, F] float32, present [S, N]. */
+static void block(const net_t* net, workspace_t* ws, const float* x, const uint8_t* present, int64_t S, int64_t N,
+                  float* value) {
+    load_rows(net, ws, x, present, S * N);
+    uint16_t* g = run_chain(ws, net->mlp1, net->n_mlp1, ws->x, S * N, ws->g); /* phi_g */
+    if (net->with_global_state) global_term(net, ws, g, present, S, N);
+    attention_weights(net, ws, g, present, S, N);
+    pool(net, ws, g, S, N);
+    state_values(net, ws, x, present, S, N, value);
 }
 
 /* value [E] of features x [E, N, F] (float32) and present [E, N]; blocks of block_states joint
@@ -392,17 +408,16 @@ int ebc_sarl_forward(const net_t* net, const float* x, const uint8_t* present, i
 #pragma omp parallel num_threads(threads) reduction(| : failed)
     {
         workspace_t ws;
-        if (!workspace_init(&ws, net, block_states * N, block_states)) {
-            failed = 1;
-        } else {
-            configure_tiles();
+        const int ready = workspace_init(&ws, net, block_states * N, block_states);
+        if (ready) configure_tiles();
+        /* every thread must reach the loop, ready or not */
 #pragma omp for schedule(static)
-            for (int64_t b = 0; b < blocks; ++b) {
-                const int64_t s0 = b * block_states, S = E - s0 < block_states ? E - s0 : block_states;
-                block(net, &ws, x + s0 * N * net->input_dim, present + s0 * N, S, N, value + s0);
-            }
-            _tile_release();
+        for (int64_t b = 0; b < blocks; ++b) {
+            if (!ready) { failed = 1; continue; }
+            const int64_t s0 = b * block_states, S = E - s0 < block_states ? E - s0 : block_states;
+            block(net, &ws, x + s0 * N * net->input_dim, present + s0 * N, S, N, value + s0);
         }
+        if (ready) _tile_release();
         workspace_free(&ws);
     }
     return failed ? -1 : 0;
