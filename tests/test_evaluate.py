@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 from ebcadrl.config import Config, to_objects
 from ebcadrl.evaluate import main, resolve_source, split_arguments
 from ebcadrl.metrics import CSV_COLUMNS, read_episodes_csv
+from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.training.builders import make_value_network
 
 # A scene of one entity per type, short episodes, a small SARL: every evaluation here takes < 1 s.
@@ -66,6 +67,7 @@ def test_run_source_writes_episodes_and_metrics(tiny_run, capsys):
     assert metrics["env_steps"] > 0 and metrics["env_steps_per_s"] > 0 and metrics["wall_s"] > 0
     info = json.loads((out / "info.json").read_text())
     assert info["source"] == "run" and info["weights"].endswith("best.pt") and info["training_episode"] == 24
+    assert info["acting"] == "float32, eager"
     printed = capsys.readouterr().out
     for label in ("SR", "CR(A)", "CR(O)", "Time", "DD(C)", "Danger time", "WS", "env steps/s"):
         assert label in printed
@@ -128,6 +130,23 @@ def test_release_checkpoint_source(ebcadrl_reference, tmp_path):
     gp = resolve_source({"release": str(ebcadrl_reference / "sarl-gp_rl_model_val_state_dict.pt")}, [])
     assert not gp.cfg.model.entity_type and gp.cfg.method == "release_sarl_gp"
     assert gp.cfg.reward.collision.child == -0.25  # SARL-GP's uniform collision penalty
+
+
+@pytest.mark.skipif(amx_unavailable() is not None,
+                    reason=f"the AMX kernel cannot run here: {amx_unavailable()}")
+def test_release_network_through_the_amx_kernel(ebcadrl_reference, tmp_path, capsys):
+    """``policy.compile=true`` in bfloat16 takes the AMX kernel (``policy.kernel=auto``) and says so
+    in ``info.json`` and the summary; ``policy.kernel=inductor`` keeps the frozen graph (not run)."""
+    eb = ebcadrl_reference / "eb-cadrl_rl_model_val_state_dict.pt"
+    out = tmp_path / "amx"
+    result = main([f"release={eb}", "episodes=2", "progress=false", f"out={out}",
+                   "policy.precision=bfloat16", "policy.compile=true", *TINY_OVERRIDES])
+    assert len(result.records) == 2 and result.acting == "bfloat16, frozen, amx kernel"
+    assert json.loads((out / "eval" / "test" / "info.json").read_text())["acting"] == result.acting
+    assert "value network bfloat16, frozen, amx kernel" in capsys.readouterr().out
+    source = resolve_source({"release": str(eb)}, ["policy.precision=bfloat16", "policy.compile=true",
+                                                   "policy.kernel=inductor"])
+    assert source.value_network(torch.device("cpu")).kernel == "inductor"
 
 
 def test_log_true_writes_to_the_runs_logger(tmp_path):

@@ -395,11 +395,24 @@ def resolve_source(options: Mapping[str, str | None], overrides: Sequence[str]) 
 @dataclass
 class EvalResult:
     """Records (scene order), the summary (``summarize`` keys, ``env_steps``, ``wall_s``,
-    ``env_steps_per_s``) and where they were written."""
+    ``env_steps_per_s``), how the value network ran (``acting_description``) and where they were
+    written."""
 
     records: list[EpisodeRecord]
     summary: dict[str, float]
     out_dir: Path | None = None
+    acting: str = ""
+
+
+def acting_description(policy: Policy, cfg: Config) -> str:
+    """How ``policy`` values its candidates, for logs: e.g. ``bfloat16, frozen, amx kernel``,
+    ``float32, eager``; empty for a policy without a value network (the ORCA robot)."""
+    net = getattr(policy, "value_network", None)
+    if net is None:
+        return ""
+    if isinstance(net, FrozenValueNetwork):
+        return f"{net.precision}, frozen, {net.kernel} kernel"
+    return f"{cfg.policy.precision}, eager"
 
 
 def evaluate_source(
@@ -418,7 +431,7 @@ def evaluate_source(
     wall = time.perf_counter() - start
     summary["wall_s"] = wall
     summary["env_steps_per_s"] = summary["env_steps"] / max(wall, 1e-9)
-    return EvalResult(records, summary)
+    return EvalResult(records, summary, acting=acting_description(policy, cfg))
 
 
 def write_results(result: EvalResult, out_dir: Path, info: Mapping[str, Any]) -> Path:
@@ -496,12 +509,13 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
     out_dir = output_dir(source, split, overrides, options["out"])
     info = {"source": source.kind, "name": source.name, "method": cfg.method, "weights": source.weights,
             "run": source.run_dir, "training_episode": source.episode, "split": split, "episodes": episodes,
-            "batch": batch, "device": str(device), "overrides": list(overrides)}
+            "batch": batch, "device": str(device), "acting": result.acting, "overrides": list(overrides)}
     write_results(result, out_dir, info)
     s = result.summary
     print(format_summary(s, f"{source.name} [{source.describe()}] — {split}, {episodes} episodes"))
     print(f"  wall {s['wall_s']:.1f} s, {int(s['env_steps'])} env steps, "
-          f"{s['env_steps_per_s']:.0f} env steps/s (batch {batch}, {device})")
+          f"{s['env_steps_per_s']:.0f} env steps/s (batch {batch}, {device}"
+          f"{f'; value network {result.acting}' if result.acting else ''})")
     print(f"  wrote {out_dir}/episodes.csv, metrics.json")
     if parse_bool("log", options["log"]):
         log_results(source, split, s, source.run_dir or out_dir.parent.parent)
