@@ -127,7 +127,9 @@ def frozen_kernel(network: nn.Module, precision: str, kernel: str = "auto") -> s
     if kernel == "inductor":
         return kernel
     wrong_precision = None if precision == "bfloat16" else f"precision is {precision!r}, not 'bfloat16'"
-    reasons = [why for why in (wrong_precision, unsupported_network(network), amx_unavailable()) if why]
+    reasons = [why for why in (wrong_precision, unsupported_network(network)) if why]
+    if not reasons and amx_unavailable() is not None:  # builds the kernel: only when it would be used
+        reasons.append(amx_unavailable())
     if kernel == "amx" and reasons:
         raise ValueError(f"kernel='amx' cannot run: {'; '.join(reasons)}")
     return "inductor" if reasons else "amx"

@@ -45,9 +45,7 @@ def _compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
 
 
-@functools.cache
-def amx_unavailable() -> str | None:
-    """Why the AMX kernel cannot run here (a sentence), or None when it can."""
+def _hardware_unavailable() -> str | None:
     if platform.system() != "Linux" or platform.machine() != "x86_64":
         return f"needs Linux on x86-64, this is {platform.system()} on {platform.machine()}"
     try:
@@ -61,6 +59,22 @@ def amx_unavailable() -> str | None:
         return f"the CPU lacks {', '.join(missing)}"
     if _compiler() is None:
         return "no C compiler found ($CC, cc or gcc)"
+    return None
+
+
+@functools.cache
+def amx_unavailable() -> str | None:
+    """Why the AMX kernel cannot run here (a sentence), or None when it can: Linux on x86-64, a CPU
+    with AMX and AVX-512 bfloat16, a C compiler, and then the kernel built, loaded and granted the
+    AMX tile state by the OS (Linux ≥ 5.16). The first call that gets that far builds the kernel
+    (~2 s, once per cache)."""
+    reason = _hardware_unavailable()
+    if reason is not None:
+        return reason
+    try:
+        _library()
+    except (OSError, RuntimeError) as err:
+        return str(err)
     return None
 
 
@@ -107,7 +121,7 @@ def build_library(cache: Path) -> Path:
 @functools.cache
 def _library() -> ctypes.CDLL:
     """The compiled kernel, loaded, with the process's permission to use AMX tiles requested."""
-    reason = amx_unavailable()
+    reason = _hardware_unavailable()
     if reason is not None:
         raise RuntimeError(f"the AMX SARL kernel cannot run here: {reason}")
     lib = ctypes.CDLL(str(build_library(kernel_cache())))
@@ -164,7 +178,7 @@ class AmxSarl(nn.Module):
         reason = unsupported_network(network)
         if reason is not None:
             raise ValueError(f"AmxSarl: {reason}")
-        lib = _library()  # fails early, with the reason, where the kernel cannot run
+        lib = _library()  # fails here, with the reason, where the kernel cannot run
         self._forward = lib.ebc_sarl_forward
         self.input_dim = network.input_dim
         self._keep: list[torch.Tensor] = []  # every buffer the C structs point into
