@@ -177,7 +177,7 @@ def test_threads_split_the_blocks_without_changing_values():
 @needs_amx
 def test_frozen_value_network_runs_the_kernel_on_any_leading_shape():
     """``FrozenValueNetwork(kernel="amx")``: leading dims kept, ``[..., 1]`` out, the kernel's values;
-    inference only; later changes to the source network are not seen (frozen)."""
+    inference only; later changes to the source network are not seen until ``refreeze``."""
     net = net_of("eb_cadrl")
     frozen = FrozenValueNetwork(net, "bfloat16", kernel="amx")
     assert frozen.kernel == "amx" and frozen.entity_type
@@ -190,6 +190,8 @@ def test_frozen_value_network_runs_the_kernel_on_any_leading_shape():
         for p in net.parameters():
             p.mul_(0.5)
         assert torch.equal(frozen(x, present), value.reshape(12, 1))
+        frozen.refreeze(net)  # now it takes the new weights
+        assert torch.equal(frozen(x, present)[:, 0], AmxSarl(net)(x, present))
     with pytest.raises(RuntimeError, match="inference"):
         frozen(x, present)
 
@@ -212,6 +214,8 @@ def test_kernel_choice_and_its_errors():
         AmxSarl(cadrl)
     with pytest.raises(ValueError, match="f_v"):
         AmxSarl(SARL(17, mlp3=()))
+    with pytest.raises(RuntimeError, match="refreeze needs kernel='amx'"):
+        FrozenValueNetwork(sarl, "bfloat16", kernel="inductor").refreeze(sarl)
     with pytest.raises(ValueError, match="policy.kernel must be one of"):
         validate_policy(PolicyConfig(kernel="fast"))
     with pytest.raises(ValueError, match="policy.kernel 'amx' runs bfloat16 only"):

@@ -22,6 +22,7 @@ from omegaconf.errors import ConfigKeyError, ValidationError
 
 from ebcadrl.config import register_configs, to_objects, validate_config
 from ebcadrl.evaluate import main as evaluate_main
+from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.train import CONF_DIR, run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -407,3 +408,40 @@ def test_training_acts_through_the_compiled_live_network(tmp_path):
         compiled_value = trainer.lookahead.candidate_values(obs)[2]
         eager_value = eager.candidate_values(obs)[2]
     torch.testing.assert_close(compiled_value, eager_value, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.skipif(amx_unavailable() is not None,
+                    reason=f"the AMX kernel cannot run here: {amx_unavailable()}")
+def test_validation_plays_a_frozen_amx_snapshot_of_the_current_weights(tmp_path):
+    """``policy.compile=true`` in bfloat16 where the AMX kernel runs: acting stays on the compiled live
+    network, while validation (and the test, and the video) play a frozen snapshot through the kernel,
+    retaken at each evaluation: after the weights change, it values candidates bit for bit as a
+    freshly built snapshot of the new weights. ``policy.kernel=inductor`` validates through the live
+    network."""
+    from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
+    from ebcadrl.training.builders import build_trainer, make_lookahead
+
+    cfg = compose_cfg("+experiment=smoke", "policy.compile=true", "policy.precision=bfloat16")
+    trainer = build_trainer(cfg, tmp_path / "amx")
+    assert isinstance(trainer.lookahead.value_network, CompiledValueNetwork)
+    snapshot = trainer.greedy.value_network
+    assert isinstance(snapshot, FrozenValueNetwork) and snapshot.kernel == "amx"
+    obs = trainer.val_env.reset()
+
+    def next_values(policy):
+        with torch.no_grad():
+            return policy.candidate_values(obs)[1]
+
+    before = next_values(trainer._greedy_policy())
+    trainer.imitation()  # new weights
+    after = next_values(trainer._greedy_policy())
+    fresh = make_lookahead(cfg, FrozenValueNetwork(trainer.value_network, "bfloat16", kernel="amx"),
+                           trainer.val_env)
+    assert not torch.equal(before, after)
+    assert torch.equal(after, next_values(fresh))
+    assert trainer.validate()["episodes"] == cfg.trainer.val_episodes
+
+    inductor = compose_cfg("+experiment=smoke", "policy.compile=true", "policy.precision=bfloat16",
+                           "policy.kernel=inductor")
+    live = build_trainer(inductor, tmp_path / "inductor")
+    assert live.greedy is live.lookahead and live._greedy_policy() is live.lookahead

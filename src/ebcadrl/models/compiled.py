@@ -157,9 +157,19 @@ class FrozenValueNetwork(_ChunkedCompiled):
         for p in frozen.parameters():
             p.requires_grad_(False)
         self.network = frozen
-        self._amx = AmxSarl(network) if self.kernel == "amx" else None
+        self._amx = AmxSarl(frozen) if self.kernel == "amx" else None
         if self._amx is None:
             self._compiled = torch.compile(_CastInputs(frozen, self.dtype), dynamic=False)
+
+    def refreeze(self, network: nn.Module) -> None:
+        """Take ``network``'s current weights (same architecture): the AMX kernel repacks them (about
+        a millisecond for the paper-size network). An Inductor copy has its weights compiled into its
+        graphs; build a new ``FrozenValueNetwork`` instead (``RuntimeError``)."""
+        if self._amx is None:
+            raise RuntimeError("refreeze needs kernel='amx': an Inductor graph has its weights compiled in")
+        with torch.no_grad():
+            self.network.load_state_dict(network.state_dict())
+        self._amx = AmxSarl(self.network)
 
     def forward(self, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
         if self._amx is None:

@@ -52,10 +52,11 @@ class PolicyConfig:
     and features compiled too: in evaluation a copy whose weights are frozen
     (``models.compiled.FrozenValueNetwork``), in training the live network
     (``models.compiled.CompiledValueNetwork``), which sees every update.
-    kernel: how evaluation's frozen copy runs (``models.compiled.frozen_kernel``): ``auto`` takes the
-    fused AMX kernel for a SARL / EB-CADRL network in bfloat16 on a CPU with AMX and Inductor
-    elsewhere; ``amx`` insists on the kernel (an error where it cannot run), ``inductor`` on
-    torch.compile.
+    kernel: how a frozen copy runs (``models.compiled.frozen_kernel``): ``auto`` takes the fused AMX
+    kernel for a SARL / EB-CADRL network in bfloat16 on a CPU with AMX and Inductor elsewhere; ``amx``
+    insists on the kernel (an error where it cannot run), ``inductor`` on torch.compile. With
+    ``compile`` in training, the AMX kernel also plays validation and test, on a snapshot of the
+    weights retaken at each evaluation; otherwise they act through the compiled live network.
     """
 
     human_model: str = "oracle"

@@ -16,7 +16,7 @@ from torchrl.modules import EGreedyModule
 
 from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config, validate_config
-from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
+from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork, frozen_kernel
 from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
 from ebcadrl.policy.lookahead import OneStepLookahead
@@ -165,11 +165,17 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         seed=cfg.seed + 1_000_003,
     )
     value_network = make_value_network(cfg, device)
-    # policy.compile: act and validate through the compiled live network (it sees every update)
+    # policy.compile: act through the compiled live network (it sees every update), and validate and
+    # test through it too unless the AMX kernel runs: then they play a frozen snapshot of the weights,
+    # repacked at each evaluation (a millisecond) and ~2x faster than the live bfloat16 graph
     acting = value_network
     if cfg.policy.compile:
         acting = CompiledValueNetwork(value_network, cfg.policy.precision)
     lookahead = make_lookahead(cfg, acting, val_env)
+    greedy = lookahead
+    if cfg.policy.compile and frozen_kernel(value_network, cfg.policy.precision, cfg.policy.kernel) == "amx":
+        snapshot = FrozenValueNetwork(value_network, cfg.policy.precision, kernel="amx")
+        greedy = make_lookahead(cfg, snapshot, val_env)
     loss = VLearningLoss(value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss).to(device)
     updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
     # algo.compile's updates also take PyTorch's fused SGD kernel: one pass over the parameters
@@ -196,6 +202,7 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         test_env=test_env,
         value_network=value_network,
         lookahead=lookahead,
+        greedy=greedy,
         egreedy=make_exploration(cfg, val_env),
         demonstrator=OrcaRobotPolicy(cfg.env.orca, time_step=cfg.env.time_step),
         loss=loss,

@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 
 from ebcadrl.config import Config
 from ebcadrl.metrics import EpisodeTracker, summarize, write_episodes_csv
+from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.objectives.v_learning import VLearningLoss
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.env import CrowdNavEnv
@@ -91,11 +92,13 @@ class Trainer:
         logger: Logger | None,
         discount: float,
         device: torch.device,
+        greedy: OneStepLookahead | None = None,
     ) -> None:
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.train_env, self.demo_env, self.val_env, self.test_env = train_env, demo_env, val_env, test_env
         self.value_network, self.lookahead, self.egreedy = value_network, lookahead, egreedy
         self.explorer = TensorDictSequential(lookahead, egreedy)
+        self.greedy = lookahead if greedy is None else greedy
         self.demonstrator = demonstrator
         self.loss, self.target_updater, self.optimizer = loss, target_updater, optimizer
         self.replay, self.logger = replay, logger
@@ -212,12 +215,21 @@ class Trainer:
         log_scalars(self.logger, metrics, step=0)
         return metrics
 
+    def _greedy_policy(self) -> OneStepLookahead:
+        """The lookahead validation, its video and the test play: ``greedy`` (``build_trainer`` gives a
+        frozen snapshot through the AMX kernel where it runs), its snapshot retaken from the current
+        weights; else the acting lookahead, which sees the live network."""
+        network = self.greedy.value_network
+        if isinstance(network, FrozenValueNetwork):
+            network.refreeze(self.value_network)
+        return self.greedy
+
     def validate(self) -> dict[str, float]:
         """Greedy evaluation on the fixed validation scenes; keeps the best model by WS."""
         t = self.cfg.trainer
         _, summary = evaluate_policy(
             self.val_env,
-            self.lookahead,
+            self._greedy_policy(),
             t.val_episodes,
             discount=self.discount,
             ws_weights=self.ws_weights,
@@ -242,7 +254,7 @@ class Trainer:
             self._video_env = CrowdNavEnv(
                 self.cfg.env, self.cfg.entities, self.cfg.reward, num_envs=1, split="val", device=self.device
             )
-        episode = record_episode(self._video_env, self.lookahead, 0)
+        episode = record_episode(self._video_env, self._greedy_policy(), 0)
         log_episode_video(self.logger, render_frames(episode), step=self.counters.episodes)
 
     def test(self) -> dict[str, float]:
@@ -253,7 +265,7 @@ class Trainer:
         t = self.cfg.trainer
         records, summary = evaluate_policy(
             self.test_env,
-            self.lookahead,
+            self._greedy_policy(),
             t.test_episodes,
             discount=self.discount,
             ws_weights=self.ws_weights,
