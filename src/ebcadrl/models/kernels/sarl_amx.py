@@ -2,14 +2,16 @@
 
 ``sarl_amx.c`` runs the whole network per block of joint states, with every bias, ReLU, the g_m
 term, the attention score head and the attention-weighted sum inside the matrix products'
-epilogues. On this project's 2-core CPU that is what lets the bfloat16 lookahead pass its
-``torch.mm`` roof: Inductor's graph reaches ~60–68% of it, because PyTorch's oneDNN bindings fuse
-no broadcast add into a product and the passes between products are bound by memory bandwidth.
+epilogues. On this project's 2-core CPU that is what brings the bfloat16 lookahead to its
+``torch.mm`` roof (98–101% on one thread): Inductor's graph reaches 60–72% of it, because
+PyTorch's oneDNN bindings fuse no broadcast add into a product and the passes between products are
+bound by memory bandwidth.
 
 The C file is compiled on first use with the C compiler that Inductor uses anyway (``cc`` or
 ``$CC``), into ``$EBCADRL_KERNEL_CACHE`` (default ``~/.cache/ebcadrl/kernels``), keyed by the hash of
 the source and the flags, and loaded with ``ctypes``. ``amx_unavailable()`` says why it cannot be
-used on this machine (no AMX, not Linux x86-64, no compiler), or None.
+used on this machine (not Linux x86-64, no AMX, no compiler, a failed build, an OS that refuses the
+AMX tile state), or None.
 """
 
 from __future__ import annotations
