@@ -12,11 +12,12 @@ one for the last, shorter chunk) serves every batch size.
   ``cpp_wrapper``) instead of a Python one. A SARL / EB-CADRL network in bfloat16 on a CPU with AMX
   runs instead through one fused C kernel (``kernel="amx"``, ``models.kernels.sarl_amx``), which
   puts the elementwise work that caps Inductor's graph inside the products' epilogues. The frozen
-  copy never sees later updates: build it only where the weights no longer change
-  (``ebcadrl.evaluate``, ``ebcadrl.bench``).
-* ``CompiledValueNetwork`` (training's acting and validation): the live network, its weights inputs
-  of the graph (never frozen), so every SGD step or loaded checkpoint is seen by the next call; in
-  bfloat16 the autocast runs inside the graph.
+  copy never sees later updates: build it where the weights no longer change (``ebcadrl.evaluate``,
+  ``ebcadrl.bench``), or, through the AMX kernel, retake them with ``refreeze`` (training's
+  validation and test).
+* ``CompiledValueNetwork`` (training's acting, and its validation where the AMX kernel cannot run):
+  the live network, its weights inputs of the graph (never frozen), so every SGD step or loaded
+  checkpoint is seen by the next call; in bfloat16 the autocast runs inside the graph.
 """
 
 from __future__ import annotations
@@ -128,8 +129,8 @@ def frozen_kernel(network: nn.Module, precision: str, kernel: str = "auto") -> s
         return kernel
     wrong_precision = None if precision == "bfloat16" else f"precision is {precision!r}, not 'bfloat16'"
     reasons = [why for why in (wrong_precision, unsupported_network(network)) if why]
-    if not reasons and amx_unavailable() is not None:  # builds the kernel: only when it would be used
-        reasons.append(amx_unavailable())
+    if not reasons and (why := amx_unavailable()):  # builds the kernel: asked only when it would run
+        reasons.append(why)
     if kernel == "amx" and reasons:
         raise ValueError(f"kernel='amx' cannot run: {'; '.join(reasons)}")
     return "inductor" if reasons else "amx"
@@ -163,7 +164,7 @@ class FrozenValueNetwork(_ChunkedCompiled):
 
     def refreeze(self, network: nn.Module) -> None:
         """Take ``network``'s current weights (same architecture): the AMX kernel repacks them (about
-        a millisecond for the paper-size network). An Inductor copy has its weights compiled into its
+        4 ms for the paper-size network). An Inductor copy has its weights compiled into its
         graphs; build a new ``FrozenValueNetwork`` instead (``RuntimeError``)."""
         if self._amx is None:
             raise RuntimeError("refreeze needs kernel='amx': an Inductor graph has its weights compiled in")

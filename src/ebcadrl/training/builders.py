@@ -167,7 +167,7 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
     value_network = make_value_network(cfg, device)
     # policy.compile: act through the compiled live network (it sees every update), and validate and
     # test through it too unless the AMX kernel runs: then they play a frozen snapshot of the weights,
-    # repacked at each evaluation (a millisecond) and ~2x faster than the live bfloat16 graph
+    # repacked at each evaluation (~4 ms) and ~2x faster than the live bfloat16 graph
     acting = value_network
     if cfg.policy.compile:
         acting = CompiledValueNetwork(value_network, cfg.policy.precision)
