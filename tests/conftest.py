@@ -1,4 +1,4 @@
-"""Shared test fixtures: one torch thread, and the reference data beside the repo."""
+"""Shared test fixtures: one torch thread, the reference data beside the repo, the AMX kernel."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 import torch
+
+from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 
 torch.set_num_threads(1)
 
@@ -31,3 +33,11 @@ def orca_reference() -> Path:
 def ebcadrl_reference() -> Path:
     """``../shared/reference/ebcadrl``: the authors' features, values and checkpoints."""
     return _require(EBCADRL_REFERENCE)
+
+
+@pytest.fixture(scope="session")
+def amx_kernel() -> None:
+    """Skips, with the reason, where the fused AMX kernel cannot run (``amx_unavailable``)."""
+    reason = amx_unavailable()
+    if reason is not None:
+        pytest.skip(f"the AMX kernel cannot run here: {reason}")

@@ -113,8 +113,7 @@ def test_lookahead_variants_add_the_kernels_with_compile():
     assert lookahead_variants(True, torch.device("cuda")) == eager + inductor
 
 
-@pytest.mark.skipif(amx_unavailable() is not None,
-                    reason=f"the AMX kernel cannot run here: {amx_unavailable()}")
+@pytest.mark.usefixtures("amx_kernel")
 def test_lookahead_through_the_amx_kernel():
     """The AMX variant's records name their kernel and carry the roof fraction like the others."""
     opts = options_from_args(build_parser().parse_args(["lookahead", "--quick", "--repeats", "1"]))

@@ -13,7 +13,6 @@ from omegaconf import OmegaConf
 from ebcadrl.config import Config, to_objects
 from ebcadrl.evaluate import main, resolve_source, split_arguments
 from ebcadrl.metrics import CSV_COLUMNS, read_episodes_csv
-from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.training.builders import make_value_network
 
 # A scene of one entity per type, short episodes, a small SARL: every evaluation here takes < 1 s.
@@ -132,8 +131,7 @@ def test_release_checkpoint_source(ebcadrl_reference, tmp_path):
     assert gp.cfg.reward.collision.child == -0.25  # SARL-GP's uniform collision penalty
 
 
-@pytest.mark.skipif(amx_unavailable() is not None,
-                    reason=f"the AMX kernel cannot run here: {amx_unavailable()}")
+@pytest.mark.usefixtures("amx_kernel")
 def test_release_network_through_the_amx_kernel(ebcadrl_reference, tmp_path, capsys):
     """``policy.compile=true`` in bfloat16 takes the AMX kernel (``policy.kernel=auto``) and says so
     in ``info.json`` and the summary; ``policy.kernel=inductor`` keeps the frozen graph (not run)."""

@@ -15,7 +15,6 @@ from torchrl.modules import EGreedyModule
 
 from ebcadrl.models import SARL, load_release_checkpoint, robot_centric_features
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
-from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.policy.actions import holonomic_actions
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
@@ -252,14 +251,16 @@ def test_bfloat16_close_to_float32(recorded, recorded_lookahead):
 @pytest.mark.parametrize("precision, kernel", [
     ("float32", "inductor"),
     pytest.param("bfloat16", "inductor", marks=pytest.mark.slow),
-    pytest.param("bfloat16", "amx", marks=pytest.mark.skipif(
-        amx_unavailable() is not None, reason=f"the AMX kernel cannot run here: {amx_unavailable()}")),
+    ("bfloat16", "amx"),
 ])
-def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_lookahead, precision, kernel):
+def test_frozen_compiled_network_on_the_recorded_states(recorded, recorded_lookahead, precision, kernel,
+                                                        request):
     """``policy.compile`` (``FrozenValueNetwork``: torch.compile in chunks of joint states, bfloat16
     with frozen weights, or bfloat16 through the fused AMX kernel; compiled features) on the recorded
     states: float32 keeps the eager tolerances (values to VALUE_TOL, the recorded actions), bfloat16 the
     bounds of ``test_bfloat16_close_to_float32`` (weights cast once instead of per call)."""
+    if kernel == "amx":
+        request.getfixturevalue("amx_kernel")  # skips where the kernel cannot run
     frozen = FrozenValueNetwork(recorded["net"], precision, kernel=kernel)
     assert frozen.kernel == kernel
     policy = make_policy(frozen, compile_candidates=True)

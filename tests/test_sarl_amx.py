@@ -22,9 +22,6 @@ from ebcadrl.models.kernels import sarl_amx
 from ebcadrl.models.kernels.sarl_amx import AmxSarl, amx_unavailable, pack_vnni
 from ebcadrl.policy.lookahead import PolicyConfig, validate_policy
 
-needs_amx = pytest.mark.skipif(amx_unavailable() is not None,
-                               reason=f"the AMX kernel cannot run here: {amx_unavailable()}")
-
 ARCHITECTURES = {
     "eb_cadrl": dict(input_dim=17),
     "sarl_gp": dict(input_dim=13, with_global_state=False),
@@ -83,7 +80,7 @@ def test_pack_vnni_layout():
     assert torch.equal(rebuilt.float(), expected)
 
 
-@needs_amx
+@pytest.mark.usefixtures("amx_kernel")
 @pytest.mark.parametrize("name", list(ARCHITECTURES))
 @pytest.mark.parametrize("e, n", [(1, 1), (17, 27), (40, 5), (23, 40)])
 def test_as_accurate_as_eager_bfloat16(name, e, n):
@@ -104,7 +101,7 @@ def test_as_accurate_as_eager_bfloat16(name, e, n):
     assert error.max() <= 2 * reference.max() + 1e-6, (error.max(), reference.max())
 
 
-@needs_amx
+@pytest.mark.usefixtures("amx_kernel")
 def test_the_authors_network_on_the_reference_states(ebcadrl_reference):
     """The authors' trained EB-CADRL network on the reference joint states: within the bound of
     ``test_bfloat16_autocast_close_to_reference`` (0.02 on values of ~0.1–0.3: 8 significant bits
@@ -121,7 +118,7 @@ def test_the_authors_network_on_the_reference_states(ebcadrl_reference):
     assert error.max() <= 2 * (eager_bfloat16(net, x, present) - expected).abs().max()
 
 
-@needs_amx
+@pytest.mark.usefixtures("amx_kernel")
 @pytest.mark.parametrize("garbage", [float("nan"), float("inf"), 1e30])
 def test_absent_rows_change_nothing(garbage):
     """Whatever absent rows hold, the values are bit for bit those of zeroed absent rows (states with
@@ -136,7 +133,7 @@ def test_absent_rows_change_nothing(garbage):
         assert torch.equal(kernel(dirty, present), kernel(x, present))
 
 
-@needs_amx
+@pytest.mark.usefixtures("amx_kernel")
 def test_no_entity_present_values_the_robot_alone():
     """With no entity present the crowd vector is exactly 0: V = f_v([robot, 0]), whatever the slots
     hold, as in eager bfloat16 to its rounding."""
@@ -156,7 +153,7 @@ def test_no_entity_present_values_the_robot_alone():
         assert torch.equal(AmxSarl(net)(x, present), value)
 
 
-@needs_amx
+@pytest.mark.usefixtures("amx_kernel")
 def test_threads_split_the_blocks_without_changing_values():
     """Blocks are independent, so two threads give the one-thread values bit for bit."""
     net = net_of("eb_cadrl")
@@ -174,7 +171,7 @@ def test_threads_split_the_blocks_without_changing_values():
     assert torch.equal(one, two)
 
 
-@needs_amx
+@pytest.mark.usefixtures("amx_kernel")
 def test_frozen_value_network_runs_the_kernel_on_any_leading_shape():
     """``FrozenValueNetwork(kernel="amx")``: leading dims kept, ``[..., 1]`` out, the kernel's values;
     inference only; later changes to the source network are not seen until ``refreeze``."""
@@ -223,7 +220,7 @@ def test_kernel_choice_and_its_errors():
     validate_policy(PolicyConfig(kernel="amx", precision="bfloat16"))
 
 
-@needs_amx
+@pytest.mark.usefixtures("amx_kernel")
 def test_the_library_builds_once_into_its_cache(tmp_path):
     """A fresh cache directory gets one compiled library, named by the source's hash; asking again
     reuses it."""

@@ -22,7 +22,6 @@ from omegaconf.errors import ConfigKeyError, ValidationError
 
 from ebcadrl.config import register_configs, to_objects, validate_config
 from ebcadrl.evaluate import main as evaluate_main
-from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.train import CONF_DIR, run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -410,8 +409,7 @@ def test_training_acts_through_the_compiled_live_network(tmp_path):
     torch.testing.assert_close(compiled_value, eager_value, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.skipif(amx_unavailable() is not None,
-                    reason=f"the AMX kernel cannot run here: {amx_unavailable()}")
+@pytest.mark.usefixtures("amx_kernel")
 def test_validation_plays_a_frozen_amx_snapshot_of_the_current_weights(tmp_path):
     """``policy.compile=true`` in bfloat16 where the AMX kernel runs: acting stays on the compiled live
     network, while validation (and the test, and the video) play a frozen snapshot through the kernel,

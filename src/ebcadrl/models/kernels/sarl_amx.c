@@ -77,6 +77,9 @@ static inline __m256i f32_to_bf16(__m512 v) { return (__m256i)_mm512_cvtneps_pbh
 /* v rounded to bfloat16 and back: the value the unfused graph stores */
 static inline __m512 round_bf16(__m512 v) { return bf16_to_f32(f32_to_bf16(v)); }
 
+/* The first min(n, 16) of 16 lanes. */
+static inline __mmask16 lanes(int64_t n) { return n >= 16 ? (__mmask16)0xffff : (__mmask16)((1u << n) - 1u); }
+
 /* ---------------------------------------------------------------------------------- epilogues */
 
 enum { STORE_BF16, STORE_F32, SCORE, POOL };
@@ -116,8 +119,7 @@ static void run_epilogue(const epilogue_t* e, const float* tile, int64_t r0, int
             case STORE_BF16: {
                 uint16_t* o = (uint16_t*)e->out + r * e->out_ld + c;
                 const int64_t left = e->out_width - c;
-                if (left >= 16) _mm256_storeu_si256((__m256i*)o, f32_to_bf16(v));
-                else if (left > 0) _mm256_mask_storeu_epi16(o, (__mmask16)((1u << left) - 1u), f32_to_bf16(v));
+                if (left > 0) _mm256_mask_storeu_epi16(o, lanes(left), f32_to_bf16(v));
                 break;
             }
             case STORE_F32:
@@ -251,9 +253,6 @@ static uint16_t* run_chain(workspace_t* ws, const layer_t* layers, int64_t count
     }
     return in;
 }
-
-/* The first min(n, 16) of 16 lanes. */
-static inline __mmask16 lanes(int64_t n) { return n >= 16 ? (__mmask16)0xffff : (__mmask16)((1u << n) - 1u); }
 
 /* count float32 values from src to bfloat16 at dst. */
 static void to_bf16(uint16_t* dst, const float* src, int64_t count) {
