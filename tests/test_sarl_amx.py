@@ -184,6 +184,8 @@ def test_frozen_value_network_runs_the_kernel_on_any_leading_shape():
         assert value.shape == (3, 4, 1)
         assert torch.equal(value.reshape(12), AmxSarl(net)(x, present))
         assert frozen(x[:, :0], present[:, :0]).shape == (12, 1)  # no slots: one absent entity
+        with pytest.raises(ValueError, match="no entity slots"):
+            AmxSarl(net)(x[:, :0], present[:, :0])
         for p in net.parameters():
             p.mul_(0.5)
         assert torch.equal(frozen(x, present), value.reshape(12, 1))

@@ -171,8 +171,8 @@ class AmxSarl(nn.Module):
     copy of the SARL / EB-CADRL ``network``, through the fused AMX kernel.
 
     The weights are cast to bfloat16 and packed once, here: later changes to ``network`` are not
-    seen. ``features`` are float32 (cast to bfloat16 inside, as ``FrozenValueNetwork`` casts them);
-    ``present`` is bool. Threads: ``torch.get_num_threads()`` at each call.
+    seen. ``features`` are float32 (cast to bfloat16 inside, as ``FrozenValueNetwork`` casts them),
+    with N ≥ 1 slots; ``present`` is bool. Threads: ``torch.get_num_threads()`` at each call.
     """
 
     def __init__(self, network: nn.Module) -> None:
@@ -201,7 +201,6 @@ class AmxSarl(nn.Module):
         net.mlp3_hidden = self._layers(list(mlp3[:-1]))
         net.mlp3_head, net.mlp3_head_b = self._head(mlp3[-1])
         self._net = net
-        self._rows_per_block = _BLOCK_ROWS
 
     def _tensor(self, t: torch.Tensor) -> int:
         self._keep.append(t)
@@ -234,6 +233,8 @@ class AmxSarl(nn.Module):
         e, n, f = features.shape
         if f != self.input_dim:
             raise ValueError(f"AmxSarl: features have {f} columns, input_dim is {self.input_dim}")
+        if n == 0:  # the robot's columns are read from a slot (flatten_rows makes N = 0 one absent slot)
+            raise ValueError("AmxSarl: features have no entity slots (N = 0); pass them through flatten_rows")
         x = features.detach().to(torch.float32).contiguous()
         mask = present.detach().to(torch.bool).contiguous()
         value = torch.empty(e, dtype=torch.float32)
@@ -242,7 +243,7 @@ class AmxSarl(nn.Module):
         status = self._forward(ctypes.byref(self._net), ctypes.c_void_p(x.data_ptr()),
                                ctypes.c_void_p(mask.data_ptr()), ctypes.c_int64(e), ctypes.c_int64(n),
                                ctypes.c_void_p(value.data_ptr()),
-                               ctypes.c_int64(max(1, self._rows_per_block // max(n, 1))),
+                               ctypes.c_int64(max(1, _BLOCK_ROWS // n)),
                                ctypes.c_int(torch.get_num_threads()))
         if status != 0:
             raise MemoryError("AmxSarl: the kernel could not allocate its workspace")
