@@ -79,6 +79,25 @@ def test_every_method_preset_trains_end_to_end(method, tmp_path):
     assert state["counters"]["updates"] == 4 * state["counters"]["episodes"]
 
 
+def test_no_imitation_and_warmup_episodes(tmp_path):
+    # il_episodes=0: no demonstrations, RL starts from the built network with an empty buffer; the
+    # first warmup_episodes episodes only fill it, and every later episode gets its updates.
+    cfg = compose_cfg("+experiment=smoke", *FAST, "algo.il_episodes=0", "algo.warmup_episodes=6")
+    run(cfg, tmp_path)
+    state = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
+    c = state["counters"]
+    imitation = torch.load(tmp_path / "checkpoints" / "imitation.pt", weights_only=True)
+    built = to_objects(cfg)
+    assert c["il_done"] and imitation["episode"] == 0
+    # episodes finish in batches of up to num_envs = 4: no updates until 6 had finished, then 4 each
+    assert 0 < c["updates"] <= 4 * (c["episodes"] - 6) and c["updates"] % 4 == 0
+    assert c["updates"] >= 4 * (c["episodes"] - 6 - built.env.num_envs + 1)
+    with pytest.raises(ValueError, match="algo.warmup_episodes"):
+        validate_config(compose_cfg("+experiment=smoke", "algo.warmup_episodes=-1"))
+    with pytest.raises(ValueError, match="algo.timeout_labels"):
+        validate_config(compose_cfg("+experiment=smoke", "algo.timeout_labels=sometimes"))
+
+
 def test_presets_set_the_paper_methods():
     eb = compose_cfg("+experiment=eb_cadrl")
     assert eb.model.entity_type and eb.reward.collision.child == -2.0 and eb.algo.episodes == 50_000

@@ -84,10 +84,11 @@ def test_step_discount():
     assert step_discount(0.9, 0.25, 2.0) == pytest.approx(0.9**0.5)
 
 
-def test_td_targets_terminated_vs_truncated_exact():
+@pytest.mark.parametrize("timeouts", ["terminal", "bootstrap"])
+def test_td_targets_terminated_vs_truncated_exact(timeouts):
     gamma_bar = step_discount(0.9, 0.25, 1.0)
     net = linear_net(1.0, 0.0)  # the target network is a copy of this: V̂(s') = x'
-    loss = VLearningLoss(net, gamma_bar=gamma_bar)
+    loss = VLearningLoss(net, gamma_bar=gamma_bar, timeouts=timeouts)
     target_updater(loss, every=1000)
     with torch.no_grad():  # move the online network away: the labels must not see it
         net.head.weight.fill_(2.0)
@@ -101,12 +102,22 @@ def test_td_targets_terminated_vs_truncated_exact():
     )
     y = loss.td_targets(td)
     assert y.shape == (4, 1)
-    expected = torch.tensor([[0.5 + gamma_bar * 3.0], [-0.25 + gamma_bar * 2.0], [1.0], [-1.0]])
+    # a timeout (row 1) is labelled by its reward alone unless timeouts bootstrap
+    timeout_label = -0.25 + gamma_bar * 2.0 if timeouts == "bootstrap" else -0.25
+    expected = torch.tensor([[0.5 + gamma_bar * 3.0], [timeout_label], [1.0], [-1.0]])
     torch.testing.assert_close(y, expected, rtol=0, atol=1e-6)
     assert not y.requires_grad
     # any leading batch shape: [2, 2] transitions → [2, 2, 1] labels
     y2 = loss.td_targets(td.reshape(2, 2))
     torch.testing.assert_close(y2, expected.reshape(2, 2, 1), rtol=0, atol=1e-6)
+
+
+def test_timeout_labels_read_truncated_only_when_terminal():
+    net = linear_net(1.0, 0.0)
+    assert ("next", "truncated") in VLearningLoss(net, 0.9, labels="sample").in_keys
+    assert ("next", "truncated") not in VLearningLoss(net, 0.9, labels="sample", timeouts="bootstrap").in_keys
+    with pytest.raises(ValueError, match="timeouts"):
+        VLearningLoss(net, 0.9, timeouts="never")
 
 
 def test_terminal_next_state_with_no_entities():
@@ -269,7 +280,8 @@ def test_torchrl_hard_update_interval_is_k_plus_one_calls():
 
 # --- chain MDP -------------------------------------------------------------------------------------
 # States 0..M−1, deterministic moves to the right, reward R on leaving M−1, which terminates.
-# V*(s) = γ̄^(M−1−s)·R. Episodes start anywhere and may time out first (truncated: must bootstrap).
+# V*(s) = γ̄^(M−1−s)·R. Episodes start anywhere and may time out first: a time limit that is not part
+# of the task (no payoff, state without time), so timeouts bootstrap (``timeouts="bootstrap"``).
 M, R, GAMMA_BAR, N_ROWS = 6, 1.0, 0.8, 3
 
 
@@ -323,7 +335,7 @@ def train_chain(labels: str, device: torch.device, iterations: int = 150) -> tor
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(1)
     net = PooledMLP(M, hidden=32).to(device)
-    loss = VLearningLoss(net, gamma_bar=GAMMA_BAR, labels=labels)
+    loss = VLearningLoss(net, gamma_bar=GAMMA_BAR, labels=labels, timeouts="bootstrap")
     updater = target_updater(loss, every=5)
     optim = torch.optim.SGD(loss.parameters(), lr=0.05, momentum=0.9)
     replay = ReplayBuffer(storage=LazyTensorStorage(64, device=device), batch_size=32)

@@ -29,7 +29,7 @@ class AlgoConfig:
     finished episodes over all parallel envs."""
 
     gamma: float = 0.9  # per second of travel at v_pref: the per-step discount is gamma ** (dt * v_pref)
-    # imitation phase (ORCA demonstrations, Monte-Carlo labels)
+    # imitation phase (ORCA demonstrations, Monte-Carlo labels); 0 skips it (a model.init_from start)
     il_episodes: int = 3000
     il_epochs: int = 50
     il_lr: float = 0.01
@@ -44,6 +44,11 @@ class AlgoConfig:
     eps_start: float = 0.5
     eps_end: float = 0.05
     eps_decay_episodes: int = 25_000
+    # the first RL episodes only fill the replay buffer: updates start once this many have finished
+    warmup_episodes: int = 0
+    # a timeout's TD label: terminal (y = r: its R_prox is the final payoff, as the release labels it)
+    # or bootstrap (y = r + γ̄·V̂(s'), a time limit outside the task); objectives/v_learning.py
+    timeout_labels: str = "terminal"
     labels: str = "store"  # store: TD labels when transitions are stored (Algorithm 2); sample: at sampling
     loss: str = "l2"
     precision: str = "float32"  # of the SGD updates: float32 or bfloat16 (autocast; weights stay float32)
@@ -137,7 +142,6 @@ def validate_config(cfg: Config) -> None:
     build_value_network(cfg.model)  # checks model.name, the widths and a model.init_from checkpoint
     a, t = cfg.algo, cfg.trainer
     positive = {
-        "algo.il_episodes": a.il_episodes,
         "algo.episodes": a.episodes,
         "algo.batch_size": a.batch_size,
         "algo.replay_capacity": a.replay_capacity,
@@ -156,7 +160,9 @@ def validate_config(cfg: Config) -> None:
         if value < 1:
             raise ValueError(f"{key} must be >= 1, got {value}")
     for key, value in {
+        "algo.il_episodes": a.il_episodes,
         "algo.il_epochs": a.il_epochs,
+        "algo.warmup_episodes": a.warmup_episodes,
         "algo.updates_per_episode": a.updates_per_episode,
         "algo.eps_decay_episodes": a.eps_decay_episodes,
     }.items():
@@ -174,6 +180,8 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"trainer.test_checkpoint must be 'best' or 'last', got {t.test_checkpoint!r}")
     if a.labels not in ("store", "sample"):
         raise ValueError(f"algo.labels must be 'store' or 'sample', got {a.labels!r}")
+    if a.timeout_labels not in ("terminal", "bootstrap"):
+        raise ValueError(f"algo.timeout_labels must be 'terminal' or 'bootstrap', got {a.timeout_labels!r}")
     if a.loss not in ("l2", "smooth_l1"):
         raise ValueError(f"algo.loss must be 'l2' or 'smooth_l1', got {a.loss!r}")
     if a.replay_capacity < a.batch_size:

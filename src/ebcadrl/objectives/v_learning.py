@@ -3,13 +3,19 @@
 The value network is any ``nn.Module`` ``V(features [..., N, F], present [..., N] bool) → [..., 1]``.
 A stored transition is a TensorDict with the state s_t (``features``, ``present``), the next state
 s_{t+1} under ``"next"``, the per-step reward ``("next", "reward") [..., 1]`` and
-``("next", "terminated") [..., 1]`` bool; with store-time labels also ``value_target [..., 1]``.
+``("next", "terminated")`` and ``("next", "truncated")`` ``[..., 1]`` bool; with store-time labels also
+``value_target [..., 1]``.
 
 TD label (one step, target network V̂, per-step discount γ̄ = γ^(Δt·v_pref))::
 
-    y = r + γ̄ · V̂(s') · (1 − terminated)
+    y = r + γ̄ · V̂(s') · (1 − stop)
 
-Only ``terminated`` zeroes the bootstrap: a timeout (truncated, not terminated) still bootstraps.
+``stop`` is ``terminated`` (a collision or the goal), and also ``truncated`` (a timeout) with
+``timeouts="terminal"``, the default: the paper's reward pays R_prox *as the timeout's final payoff*,
+so bootstrapping it too counts the goal's proximity twice (the authors' network, Bellman-consistent
+elsewhere in our simulator to |δ| < 0.01, gets timeout labels 0.75 above its values that way:
+``experiments/recipe/``), and the release and CrowdNav label every episode's last step ``y = r``.
+``timeouts="bootstrap"`` is the textbook treatment of a time limit that is not part of the task.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from torchrl.objectives.utils import distance_loss
 
 LABEL_MODES = ("store", "sample")
 LOSS_FUNCTIONS = ("l2", "smooth_l1")
+TIMEOUT_LABELS = ("terminal", "bootstrap")
 
 
 def step_discount(gamma: float, time_step: float, v_pref: float) -> float:
@@ -96,6 +103,8 @@ class VLearningLoss(LossModule):
             transitions were stored (the paper's Algorithm 2); ``"sample"``: computed at sampling time
             from the current target network and written into the input TensorDict.
         loss_function: ``"l2"`` (MSE, the paper) or ``"smooth_l1"``.
+        timeouts: ``"terminal"`` (a timeout's label is its reward, see the module docstring) or
+            ``"bootstrap"`` (a timeout bootstraps like any unfinished step).
         reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` for ``loss_value``.
 
     ``forward(td)`` returns a TensorDict with ``loss_value`` (scalar for mean/sum, to backprop) and
@@ -113,6 +122,8 @@ class VLearningLoss(LossModule):
             present: ``[..., N]`` bool presence mask of those rows.
             reward: per-step reward ``[..., 1]``, read as ``("next", reward)``.
             terminated: ``[..., 1]`` bool, read as ``("next", terminated)``.
+            truncated: ``[..., 1]`` bool (a timeout), read as ``("next", truncated)`` with
+                ``timeouts="terminal"``.
             value_target: TD label ``[..., 1]`` (read in "store" mode, written in "sample" mode).
             priority: per-sample |V − y| ``[..., 1]``, written to the input.
         """
@@ -121,6 +132,7 @@ class VLearningLoss(LossModule):
         present: NestedKey = "present"
         reward: NestedKey = "reward"
         terminated: NestedKey = "terminated"
+        truncated: NestedKey = "truncated"
         value_target: NestedKey = "value_target"
         priority: NestedKey = "td_error"
 
@@ -139,11 +151,14 @@ class VLearningLoss(LossModule):
         labels: str = "store",
         loss_function: str = "l2",
         reduction: str = "mean",
+        timeouts: str = "terminal",
     ) -> None:
         if labels not in LABEL_MODES:
             raise ValueError(f"labels must be one of {LABEL_MODES}, got {labels!r}")
         if loss_function not in LOSS_FUNCTIONS:
             raise ValueError(f"loss_function must be one of {LOSS_FUNCTIONS}, got {loss_function!r}")
+        if timeouts not in TIMEOUT_LABELS:
+            raise ValueError(f"timeouts must be one of {TIMEOUT_LABELS}, got {timeouts!r}")
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         if not 0.0 < float(gamma_bar) <= 1.0:
@@ -154,6 +169,7 @@ class VLearningLoss(LossModule):
         self.labels = labels
         self.loss_function = loss_function
         self.reduction = reduction
+        self.timeouts = timeouts
         self.convert_to_functional(value_network, "value_network", create_target_params=True)
 
     def _set_in_keys(self) -> None:
@@ -163,6 +179,8 @@ class VLearningLoss(LossModule):
             keys.append(k.value_target)
         else:
             keys += [_next(k.features), _next(k.present), _next(k.reward), _next(k.terminated)]
+            if self.timeouts == "terminal":
+                keys.append(_next(k.truncated))
         self._in_keys = keys
 
     @property
@@ -180,11 +198,14 @@ class VLearningLoss(LossModule):
             return self.value_network(features, present)
 
     def td_targets(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """TD labels ``y = r + γ̄·V̂_target(s')·(1 − terminated)`` ``[..., 1]``, no grad, from the
-        TARGET parameters. Reads the next state, ``("next", reward)`` and ``("next", terminated)``."""
+        """TD labels ``y = r + γ̄·V̂_target(s')·(1 − stop)`` ``[..., 1]``, no grad, from the TARGET
+        parameters. Reads the next state, ``("next", reward)``, ``("next", terminated)`` and, with
+        ``timeouts="terminal"``, ``("next", truncated)`` (``stop`` = either)."""
         k = self.tensor_keys
         reward = tensordict.get(_next(k.reward))
         terminated = tensordict.get(_next(k.terminated)).bool()
+        if self.timeouts == "terminal":
+            terminated = terminated | tensordict.get(_next(k.truncated)).bool()
         with torch.no_grad():
             next_value = self._value(
                 self.target_value_network_params,

@@ -47,7 +47,7 @@ class PolicyConfig:
     ``constant_velocity`` extrapolates their current velocities (what a real robot could do).
     precision: ``float32`` or ``bfloat16`` (autocast of the value network while acting).
     bootstrap_terminal: add γ̄·V(s') also for candidates that end the episode (the paper and the
-    authors' release do); ``false`` scores successes and collisions by their reward alone.
+    authors' release do); ``false`` scores successes, collisions and timeouts by their reward alone.
     compile: act through a compiled value network in ``precision``, with the candidates' moves, rewards
     and features compiled too: in evaluation a copy whose weights are frozen
     (``models.compiled.FrozenValueNetwork``), in training the live network
@@ -223,9 +223,9 @@ class OneStepLookahead(TensorDictModuleBase):
             next_value = self.value_network(features, present).squeeze(-1).float()
         bootstrap = next_value
         if not self.bootstrap_terminal:
-            # Terminal candidates (success, collision) have no future; a timeout still bootstraps,
-            # as in the TD labels.
-            ended = (outcome == Outcome.SUCCESS) | (outcome == Outcome.COLLISION)
+            # Candidates that end the episode (success, collision, timeout) have no future, as in
+            # the default TD labels (algo.timeout_labels=terminal).
+            ended = outcome != Outcome.RUNNING
             bootstrap = torch.where(ended, torch.zeros_like(next_value), next_value)
         return reward, next_value, reward + self.discount * bootstrap
 

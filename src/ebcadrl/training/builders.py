@@ -176,7 +176,9 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
     if cfg.policy.compile and frozen_kernel(value_network, cfg.policy.precision, cfg.policy.kernel) == "amx":
         snapshot = FrozenValueNetwork(value_network, cfg.policy.precision, kernel="amx")
         greedy = make_lookahead(cfg, snapshot, val_env)
-    loss = VLearningLoss(value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss).to(device)
+    loss = VLearningLoss(
+        value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss, timeouts=a.timeout_labels
+    ).to(device)
     updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
     # algo.compile's updates also take PyTorch's fused SGD kernel: one pass over the parameters
     # instead of a few ops per tensor (about 0.6 ms of a 15-ms bfloat16 update). The same step; only

@@ -184,8 +184,14 @@ class Trainer:
 
     # --------------------------------------------------------------- phases
     def imitation(self) -> dict[str, float]:
-        """Demonstrations by the ORCA robot, Monte-Carlo labels, fit; fills the replay buffer."""
+        """Demonstrations by the ORCA robot, Monte-Carlo labels, fit; fills the replay buffer. With
+        ``algo.il_episodes=0`` there is no imitation: RL starts from the built network (random, or
+        ``model.init_from``) and an empty buffer."""
         a = self.cfg.algo
+        if a.il_episodes == 0:
+            self._sync_target()
+            self._save_weights(self.ckpt_dir / "imitation.pt", episode=0)
+            return {}
         data, records = collect_demonstrations(
             self.demo_env,
             self.demonstrator,
@@ -204,9 +210,7 @@ class Trainer:
             progress=self.cfg.trainer.progress,
         )
         self._store(data[-a.replay_capacity :])
-        with warnings.catch_warnings():  # HardUpdate warns on a second init_; the copy is what we want
-            warnings.simplefilter("ignore", UserWarning)
-            self.target_updater.init_()
+        self._sync_target()
         self._save_weights(self.ckpt_dir / "imitation.pt", episode=0)  # the start RL is compared with
         demo = summarize(records, self.ws_weights)
         metrics = {f"il/{k}": demo[k] for k in ("SR", "CR", "Time")}
@@ -214,6 +218,12 @@ class Trainer:
         metrics["il/states"] = float(data.batch_size[0])
         log_scalars(self.logger, metrics, step=0)
         return metrics
+
+    def _sync_target(self) -> None:
+        """Copy the online weights into the target network now."""
+        with warnings.catch_warnings():  # HardUpdate warns on a second init_; the copy is what we want
+            warnings.simplefilter("ignore", UserWarning)
+            self.target_updater.init_()
 
     def _greedy_policy(self) -> OneStepLookahead:
         """The lookahead validation, its video and the test play: ``greedy`` (``build_trainer`` gives a
@@ -280,7 +290,8 @@ class Trainer:
 
     def reinforcement(self) -> None:
         """Parallel Deep V-learning: collect with the ε-greedy lookahead, store TD-labelled transitions,
-        ``updates_per_episode`` SGD batches per finished episode, validate and checkpoint on schedule."""
+        ``updates_per_episode`` SGD batches per finished episode (none while fewer than
+        ``warmup_episodes`` have finished), validate and checkpoint on schedule."""
         a, t, c = self.cfg.algo, self.cfg.trainer, self.counters
         env = self.train_env
         num_rows = env.batch_size.numel()
@@ -329,9 +340,11 @@ class Trainer:
                 records = tracker.update_rollout(rollout)
                 c.env_steps += rollout.numel()
                 session_steps += rollout.numel()
-                for _ in range(len(records) * a.updates_per_episode):
+                # warm-up: the first algo.warmup_episodes episodes only fill the buffer
+                updates = len(records) * a.updates_per_episode if c.episodes >= a.warmup_episodes else 0
+                for _ in range(updates):
                     self._update()
-                session_updates += len(records) * a.updates_per_episode
+                session_updates += updates
                 c.episodes += len(records)
                 updating_s += time.perf_counter() - tick
                 self.egreedy.eps.fill_(epsilon_at(c.episodes, a.eps_start, a.eps_end, a.eps_decay_episodes))
