@@ -98,6 +98,24 @@ def test_no_imitation_and_warmup_episodes(tmp_path):
         validate_config(compose_cfg("+experiment=smoke", "algo.timeout_labels=sometimes"))
 
 
+def test_resume_from_a_portable_checkpoint(tmp_path):
+    # A run moved to another machine brings checkpoints/portable.pt only (no last.pt): resume=true
+    # continues from it, with the weights, counters and replay labels exact and the replayed states
+    # within float16's rounding.
+    args = ("+experiment=smoke", *FAST, "trainer.portable_checkpoint=true")
+    run(compose_cfg(*args), tmp_path)
+    last, portable = tmp_path / "checkpoints" / "last.pt", tmp_path / "checkpoints" / "portable.pt"
+    full = torch.load(last, weights_only=True)
+    assert portable.stat().st_size < last.stat().st_size / 2
+    last.unlink()
+    run(compose_cfg(*args, "algo.episodes=20", "resume=true"), tmp_path)
+    resumed = torch.load(last, weights_only=True)
+    assert resumed["counters"]["episodes"] >= 20
+    assert resumed["counters"]["updates"] > full["counters"]["updates"]
+    rows = [int(r["episode"]) for r in csv.DictReader((tmp_path / "metrics" / "val.csv").open())]
+    assert rows == sorted(set(rows)) and rows[0] == 0 and max(rows) >= 18  # continued, not restarted
+
+
 def test_presets_set_the_paper_methods():
     eb = compose_cfg("+experiment=eb_cadrl")
     assert eb.model.entity_type and eb.reward.collision.child == -2.0 and eb.algo.episodes == 50_000

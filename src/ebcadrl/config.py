@@ -81,6 +81,10 @@ class TrainerConfig:
     val_episodes: int = 500
     test_episodes: int = 1000
     checkpoint_every_episodes: int = 256
+    # beside each last.pt also write checkpoints/portable.pt: the same with the replay buffer packed
+    # (~35 MB for the paper's, float16 states: training/portable.py), small enough to commit and
+    # resume on another machine; resume=true takes it when there is no last.pt
+    portable_checkpoint: bool = False
     log_every_episodes: int = 64  # training metrics are summarised over windows of this many episodes
     progress: bool = True
     # which weights the final test plays: the best by validation WS (best.pt) or the final ones

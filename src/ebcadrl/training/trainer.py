@@ -43,6 +43,7 @@ from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
 from ebcadrl.training.inductor_passes import UnfuseAddmm
 from ebcadrl.training.loggers import log_scalars
+from ebcadrl.training.portable import pack_checkpoint, unpack_checkpoint
 
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
 
@@ -130,6 +131,10 @@ class Trainer:
         return self.ckpt_dir / "last.pt"
 
     @property
+    def portable_path(self) -> Path:
+        return self.ckpt_dir / "portable.pt"
+
+    @property
     def best_path(self) -> Path:
         return self.ckpt_dir / "best.pt"
 
@@ -150,10 +155,13 @@ class Trainer:
         if isinstance(self.train_env, CrowdNavEnv) and self.train_env._state is not None:
             state["simulator"] = self.train_env.simulator_state()
         save_atomic(state, self.last_path)
+        if self.cfg.trainer.portable_checkpoint:
+            save_atomic(pack_checkpoint(state), self.portable_path)
 
     def load(self, path: Path) -> None:
-        """Restore everything ``save`` wrote (call before the collector is created)."""
-        state = load_checkpoint(path, map_location=self.device)
+        """Restore everything ``save`` wrote, from ``last.pt`` or ``portable.pt`` (call before the
+        collector is created)."""
+        state = unpack_checkpoint(load_checkpoint(path, map_location=self.device))
         if state.get("method") != self.cfg.method:
             raise ValueError(
                 f"checkpoint {path} is from method {state.get('method')!r}, this run is {self.cfg.method!r}"
@@ -409,8 +417,12 @@ class Trainer:
 
     def run(self) -> dict[str, float]:
         """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
-        if self.cfg.resume and self.last_path.is_file():
-            self.load(self.last_path)
+        if self.cfg.resume:
+            # last.pt is exact; portable.pt (a run moved from another machine) rounds the replay
+            for path in (self.last_path, self.portable_path):
+                if path.is_file():
+                    self.load(path)
+                    break
         if not self.counters.il_done:  # the first checkpoint is written right after imitation
             self.imitation()
             self.validate()  # episode 0: the imitation start, the first point of the curves
