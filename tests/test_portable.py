@@ -36,11 +36,9 @@ def test_pack_round_trip_within_float16():
 def test_packed_checkpoint_is_small_and_expands_back():
     m, n = 2000, 27
     features = random_features(m, n, typed=True)
-    state = {
-        "value_network": {"w": torch.randn(3)},
-        "replay": {"_storage": {"_storage": {"features": features, "present": torch.ones(m, n, dtype=torch.bool),
-                                             "value_target": torch.randn(m, 1)}, "_len": m}},
-    }
+    tensors = {"features": features, "present": torch.ones(m, n, dtype=torch.bool),
+               "value_target": torch.randn(m, 1)}
+    state = {"value_network": {"w": torch.randn(3)}, "replay": {"_storage": {"_storage": tensors, "_len": m}}}
     packed = pack_checkpoint(state)
     assert "features" in state["replay"]["_storage"]["_storage"]  # the original is untouched
     size = lambda d: sum(t.numel() * t.element_size() for t in d.values())  # noqa: E731
@@ -48,5 +46,6 @@ def test_packed_checkpoint_is_small_and_expands_back():
     full = features.numel() * 4
     assert size(stored["packed_features"]) < full / 5.5  # 309 bytes a joint state against 1836
     back = unpack_checkpoint(packed)
-    torch.testing.assert_close(back["replay"]["_storage"]["_storage"]["features"], features, rtol=2e-3, atol=2e-3)
+    expanded = back["replay"]["_storage"]["_storage"]["features"]
+    torch.testing.assert_close(expanded, features, rtol=2e-3, atol=2e-3)
     assert unpack_checkpoint(state) is state
