@@ -44,7 +44,7 @@ def test_packed_checkpoint_is_small_and_expands_back():
     size = lambda d: sum(t.numel() * t.element_size() for t in d.values())  # noqa: E731
     stored = packed["replay"]["_storage"]["_storage"]
     full = features.numel() * 4
-    assert size(stored["packed_features"]) < full / 5.5  # 309 bytes a joint state against 1836
+    assert size(stored["features.packed"]) < full / 5.5  # 309 bytes a joint state against 1836
     back = unpack_checkpoint(packed)
     expanded = back["replay"]["_storage"]["_storage"]["features"]
     torch.testing.assert_close(expanded, features, rtol=2e-3, atol=2e-3)

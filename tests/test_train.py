@@ -116,6 +116,27 @@ def test_resume_from_a_portable_checkpoint(tmp_path):
     assert rows == sorted(set(rows)) and rows[0] == 0 and max(rows) >= 18  # continued, not restarted
 
 
+def test_lambda_labels_train_and_resume_exactly_with_episodes_in_flight(tmp_path):
+    # algo.lmbda > 0: transitions wait for their episode's end. A run stopped at a checkpoint (its
+    # episodes in flight saved in last.pt and in portable.pt) and resumed ends exactly where an
+    # uninterrupted one does.
+    args = ("+experiment=smoke", *FAST, "algo.lmbda=0.8", "trainer.portable_checkpoint=true")
+    run(compose_cfg(*args, "algo.episodes=24"), tmp_path / "full")
+    run(compose_cfg(*args, "algo.episodes=12"), tmp_path / "split")
+    state = torch.load(tmp_path / "split" / "checkpoints" / "last.pt", weights_only=True)
+    assert int(state["pending"]["length"].sum()) > 0  # episodes were in flight at the checkpoint
+    portable = torch.load(tmp_path / "split" / "checkpoints" / "portable.pt", weights_only=True)
+    assert "features.packed" in portable["pending"]["transitions"]
+    run(compose_cfg(*args, "algo.episodes=24", "resume=true"), tmp_path / "split")
+    a, b = (torch.load(tmp_path / d / "checkpoints" / "last.pt", weights_only=True)
+            for d in ("full", "split"))
+    assert a["counters"] == b["counters"]
+    for key in a["value_network"]:
+        assert torch.equal(a["value_network"][key], b["value_network"][key]), key
+    with pytest.raises(ValueError, match="algo.lmbda"):
+        validate_config(compose_cfg("+experiment=smoke", "algo.lmbda=0.5", "algo.labels=sample"))
+
+
 def test_presets_set_the_paper_methods():
     eb = compose_cfg("+experiment=eb_cadrl")
     assert eb.model.entity_type and eb.reward.collision.child == -2.0 and eb.algo.episodes == 50_000

@@ -377,3 +377,38 @@ def test_chain_mdp_converges_to_closed_form(labels):
 @pytest.mark.parametrize("labels", ["store", "sample"])
 def test_chain_mdp_on_cuda(labels):
     assert train_chain(labels, torch.device("cuda")) < 0.02
+
+
+# --- TD(λ) labels ----------------------------------------------------------------------------------
+def lambda_recursion(reward, next_value, done, stop, gamma_bar, lmbda):
+    """The λ-return by its definition, one step at a time from each episode's end."""
+    y, out = 0.0, [0.0] * len(reward)
+    for t in reversed(range(len(reward))):
+        v = 0.0 if stop[t] else next_value[t]
+        y = reward[t] + gamma_bar * (v if done[t] else (1 - lmbda) * v + lmbda * y)
+        out[t] = y
+    return torch.tensor(out).unsqueeze(-1)
+
+
+@pytest.mark.parametrize("timeouts", ["terminal", "bootstrap"])
+@pytest.mark.parametrize("lmbda", [0.0, 0.7, 1.0])
+def test_td_lambda_targets_match_the_recursion(timeouts, lmbda):
+    gamma_bar = 0.9
+    loss = VLearningLoss(linear_net(1.0, 0.0), gamma_bar=gamma_bar, timeouts=timeouts)  # V̂(s') = x'
+    # two episodes: a timeout after 3 steps, then a collision after 2
+    x_next = [1.0, 2.0, 3.0, 4.0, 5.0]
+    reward = [0.0, -0.1, 0.6, 0.0, -1.5]
+    terminated, truncated = [False, False, False, False, True], [False, False, True, False, False]
+    td = transitions([0.0] * 5, x_next, reward, terminated, truncated)
+    done = [a or b for a, b in zip(terminated, truncated, strict=True)]
+    stop = terminated if timeouts == "bootstrap" else done
+    expected = lambda_recursion(reward, x_next, done, stop, gamma_bar, lmbda)
+    torch.testing.assert_close(loss.td_lambda_targets(td, lmbda), expected, rtol=0, atol=1e-6)
+    if lmbda == 0.0:  # one-step TD
+        torch.testing.assert_close(loss.td_lambda_targets(td, 0.0), loss.td_targets(td), rtol=0, atol=1e-6)
+    if lmbda == 1.0 and timeouts == "terminal":  # the Monte-Carlo return of each episode
+        g = [reward[0] + 0.9 * reward[1] + 0.81 * reward[2], reward[1] + 0.9 * reward[2], reward[2],
+             reward[3] + 0.9 * reward[4], reward[4]]
+        torch.testing.assert_close(loss.td_lambda_targets(td, 1.0), torch.tensor(g).unsqueeze(-1))
+    with pytest.raises(ValueError, match="last transition"):
+        loss.td_lambda_targets(td[:4], lmbda)

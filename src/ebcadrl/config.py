@@ -50,6 +50,9 @@ class AlgoConfig:
     # or bootstrap (y = r + γ̄·V̂(s'), a time limit outside the task); objectives/v_learning.py
     timeout_labels: str = "terminal"
     labels: str = "store"  # store: TD labels when transitions are stored (Algorithm 2); sample: at sampling
+    # TD(λ) store-time labels: 0 is the paper's one-step TD; above 0 an episode's transitions are
+    # labelled with λ-returns (target network) and stored when it ends; 1 is the Monte-Carlo return
+    lmbda: float = 0.0
     loss: str = "l2"
     precision: str = "float32"  # of the SGD updates: float32 or bfloat16 (autocast; weights stay float32)
     # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: ~1.5x the
@@ -184,6 +187,11 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"trainer.test_checkpoint must be 'best' or 'last', got {t.test_checkpoint!r}")
     if a.labels not in ("store", "sample"):
         raise ValueError(f"algo.labels must be 'store' or 'sample', got {a.labels!r}")
+    if not 0.0 <= a.lmbda <= 1.0:
+        raise ValueError(f"algo.lmbda must be in [0, 1], got {a.lmbda}")
+    if a.lmbda > 0 and a.labels != "store":
+        raise ValueError(f"algo.lmbda={a.lmbda} needs algo.labels=store (λ-returns are computed when an "
+                         "episode is stored), got algo.labels={a.labels!r}")
     if a.timeout_labels not in ("terminal", "bootstrap"):
         raise ValueError(f"algo.timeout_labels must be 'terminal' or 'bootstrap', got {a.timeout_labels!r}")
     if a.loss not in ("l2", "smooth_l1"):

@@ -28,6 +28,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.objectives import HardUpdate, LossModule
 from torchrl.objectives.utils import distance_loss
+from torchrl.objectives.value.functional import vec_td_lambda_return_estimate
 
 LABEL_MODES = ("store", "sample")
 LOSS_FUNCTIONS = ("l2", "smooth_l1")
@@ -220,6 +221,39 @@ class VLearningLoss(LossModule):
             # Select rather than multiply: V̂ of a terminal state may be anything, even non-finite.
             bootstrap = next_value.masked_fill(terminated, 0.0)
             return (reward + self.gamma_bar * bootstrap).to(next_value.dtype)
+
+    def td_lambda_targets(self, episodes: TensorDictBase, lmbda: float) -> torch.Tensor:
+        """TD(λ) labels ``[T, 1]`` of whole episodes' transitions ``[T]`` in time order, no grad, from
+        the TARGET parameters: ``y_t = r_t + γ̄·[(1 − λ)·V̂(s_{t+1}) + λ·y_{t+1}]`` within an episode and
+        ``y_t = r_t + γ̄·V̂(s_{t+1})·(1 − stop)`` at its last step (``("next", "done")`` marks it; ``stop``
+        as in ``td_targets``). λ = 0 gives ``td_targets``' labels, λ = 1 the Monte-Carlo return
+        (bootstrapped at a timeout with ``timeouts="bootstrap"``)."""
+        if not 0.0 <= float(lmbda) <= 1.0:
+            raise ValueError(f"lmbda must be in [0, 1], got {lmbda}")
+        if episodes.batch_dims != 1:
+            raise ValueError(f"td_lambda_targets takes transitions [T], got {tuple(episodes.batch_size)}")
+        k = self.tensor_keys
+        done = episodes.get(_next("done")).bool()
+        if not bool(done[-1]):
+            raise ValueError("td_lambda_targets: the last transition must end an episode (('next', 'done'))")
+        if float(lmbda) == 0.0:  # TorchRL's vectorised estimate fails on λ = 0; it is the one-step label
+            return self.td_targets(episodes)
+        reward = episodes.get(_next(k.reward))
+        stop = episodes.get(_next(k.terminated)).bool()
+        if self.timeouts == "terminal":
+            stop = stop | episodes.get(_next(k.truncated)).bool()
+        with torch.no_grad():
+            next_value = self._value(
+                self.target_value_network_params,
+                episodes.get(_next(k.features)),
+                episodes.get(_next(k.present)),
+            )
+            next_value = next_value.masked_fill(stop, 0.0).to(reward.dtype)  # V̂ of a terminal state: anything
+            labels = vec_td_lambda_return_estimate(
+                self.gamma_bar, float(lmbda), next_value[None], reward[None], done[None],
+                terminated=stop[None],
+            )
+        return labels[0].to(next_value.dtype)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Loss on a batch of transitions ``[...]``; see the class docstring for the outputs."""

@@ -17,8 +17,8 @@ from ebcadrl.training.transitions import state_features
 
 def transitions_from_step(td: TensorDictBase, entity_type: bool) -> TensorDict:
     """The learner's view of one batched env step ``td`` (batch ``[...]``): ``features``/``present``
-    of s_t, and under ``"next"`` those of s_{t+1} with ``reward``, ``terminated`` and ``truncated``
-    ``[..., 1]``."""
+    of s_t, and under ``"next"`` those of s_{t+1} with ``reward``, ``terminated``, ``truncated`` and
+    ``done`` ``[..., 1]``."""
     features, present = state_features(td, entity_type)
     next_features, next_present = state_features(td["next"], entity_type)
     return TensorDict(
@@ -31,6 +31,7 @@ def transitions_from_step(td: TensorDictBase, entity_type: bool) -> TensorDict:
                 "reward": td["next", "reward"],
                 "terminated": td["next", "terminated"],
                 "truncated": td["next", "truncated"],
+                "done": td["next", "done"],
             },
         },
         batch_size=td.batch_size,

@@ -23,7 +23,7 @@ import torch
 
 from ebcadrl.models.features import ENTITY_FEATURES, ROBOT_FEATURES
 
-PACKED = "packed_features"
+PACKED = "packed"
 _ENTITY = slice(ROBOT_FEATURES, ROBOT_FEATURES + 5)  # px, py, vx, vy, r_i; then d_i and r + r_i follow
 _RADIUS = 3  # the robot's radius among its columns
 
@@ -69,17 +69,38 @@ def _with_storage(state: dict[str, Any], storage: Any) -> dict[str, Any]:
     return {**state, "replay": replay}
 
 
+# Where features sit: the replay storage, and the episodes in flight (``training.pending``, flat keys).
+_PENDING_FEATURES = ("features", "next.features")
+
+
+def _convert(tensors: Any, keys: tuple[str, ...], pack: bool) -> Any:
+    """A copy of the mapping ``tensors`` (its type and attributes kept: an OrderedDict's _metadata is
+    what TensorDict needs to load it) with each of ``keys`` packed, or unpacked back."""
+    out = copy.copy(tensors)
+    for key in keys:
+        if pack and key in out:
+            out[f"{key}.{PACKED}"] = pack_features(out.pop(key))
+        elif not pack and f"{key}.{PACKED}" in out:
+            out[key] = unpack_features(out.pop(f"{key}.{PACKED}"))
+    return out
+
+
+def _convert_checkpoint(state: dict[str, Any], pack: bool) -> dict[str, Any]:
+    out = _with_storage(state, _convert(_storage(state), ("features",), pack))
+    if "transitions" in state.get("pending", {}):
+        pending = dict(state["pending"])
+        pending["transitions"] = _convert(pending["transitions"], _PENDING_FEATURES, pack)
+        out["pending"] = pending
+    return out
+
+
 def pack_checkpoint(state: dict[str, Any]) -> dict[str, Any]:
-    """A copy of a ``Trainer.save`` state whose replay features are packed (the rest shared)."""
-    storage = copy.copy(_storage(state))  # an OrderedDict whose _metadata TensorDict needs to load it
-    storage[PACKED] = pack_features(storage.pop("features"))
-    return _with_storage(state, storage)
+    """A copy of a ``Trainer.save`` state whose replay (and in-flight) features are packed."""
+    return _convert_checkpoint(state, pack=True)
 
 
 def unpack_checkpoint(state: dict[str, Any]) -> dict[str, Any]:
-    """``state`` with packed replay features expanded back to float32; unchanged if not packed."""
-    if "replay" not in state or PACKED not in _storage(state):
+    """``state`` with packed features expanded back to float32; the same object if nothing is packed."""
+    if "replay" not in state or f"features.{PACKED}" not in _storage(state):
         return state
-    storage = copy.copy(_storage(state))
-    storage["features"] = unpack_features(storage.pop(PACKED))
-    return _with_storage(state, storage)
+    return _convert_checkpoint(state, pack=False)

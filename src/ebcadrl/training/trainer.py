@@ -43,6 +43,7 @@ from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
 from ebcadrl.training.inductor_passes import UnfuseAddmm
 from ebcadrl.training.loggers import log_scalars
+from ebcadrl.training.pending import PendingEpisodes
 from ebcadrl.training.portable import pack_checkpoint, unpack_checkpoint
 
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
@@ -112,6 +113,11 @@ class Trainer:
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.ws_weights = asdict(cfg.trainer.ws)
         self._pending_rng: dict | None = None
+        # algo.lmbda > 0: transitions wait here for their episode's end (its λ-return labels)
+        self.pending: PendingEpisodes | None = None
+        if cfg.algo.lmbda > 0:
+            max_steps = math.ceil(cfg.env.time_limit / cfg.env.time_step) + 1
+            self.pending = PendingEpisodes(train_env.batch_size.numel(), max_steps)
         self._video_env: CrowdNavEnv | None = None
         self._update_autocast = cfg.algo.precision == "bfloat16"
         self._loss_value = self._loss_value_eager
@@ -149,9 +155,13 @@ class Trainer:
             "optimizer": self.optimizer.state_dict(),
             "replay": self.replay.state_dict(),
             "counters": asdict(self.counters),
+            # HardUpdate's own step counter: where the next target copy falls between checkpoints
+            "target_counter": int(self.target_updater.counter),
             "epsilon": float(self.egreedy.eps),
             "rng": rng_state(),
         }
+        if self.pending is not None:
+            state["pending"] = self.pending.state_dict()
         if isinstance(self.train_env, CrowdNavEnv) and self.train_env._state is not None:
             state["simulator"] = self.train_env.simulator_state()
         save_atomic(state, self.last_path)
@@ -174,6 +184,9 @@ class Trainer:
             group["fused"] = flag  # this run's kernel choice (algo.compile), not the checkpoint's
         self.replay.load_state_dict(state["replay"])
         self.counters = Counters(**state["counters"])
+        self.target_updater.counter = int(state.get("target_counter", 0))
+        if self.pending is not None and "pending" in state:
+            self.pending.load_state_dict(state["pending"])
         self.egreedy.eps.fill_(state["epsilon"])
         if "simulator" in state and isinstance(self.train_env, CrowdNavEnv):
             self.train_env.restore_simulator_state(state["simulator"])
@@ -341,10 +354,7 @@ class Trainer:
                 acting_s += time.perf_counter() - tick
                 tick = time.perf_counter()
                 rollout = batch.reshape(num_rows, -1)
-                transitions = transitions_from_step(rollout.reshape(-1), self.entity_type)
-                if a.labels == "store":
-                    transitions["value_target"] = self.loss.td_targets(transitions)
-                self._store(transitions)
+                self._collect(transitions_from_step(rollout, self.entity_type))
                 records = tracker.update_rollout(rollout)
                 c.env_steps += rollout.numel()
                 session_steps += rollout.numel()
@@ -392,6 +402,22 @@ class Trainer:
         row["perf/acting_s"], row["perf/updating_s"] = acting_s, updating_s
         log_scalars(self.logger, row, step=c.episodes)
         self._append_csv(self.run_dir / "metrics" / "train.csv", {"episode": c.episodes, **row})
+
+    def _collect(self, transitions: TensorDictBase) -> None:
+        """Label and store a collector batch's transitions ``[rows, steps]``: one-step TD labels now,
+        or (``algo.lmbda > 0``) TD(λ) labels of each episode once it has ended."""
+        a = self.cfg.algo
+        if self.pending is None:
+            transitions = transitions.reshape(-1)
+            if a.labels == "store":
+                transitions["value_target"] = self.loss.td_targets(transitions)
+            self._store(transitions)
+            return
+        for t in range(transitions.shape[1]):
+            episodes = self.pending.add(transitions[:, t])
+            if episodes is not None:
+                episodes["value_target"] = self.loss.td_lambda_targets(episodes, a.lmbda)
+                self._store(episodes)
 
     def _store(self, transitions: TensorDictBase) -> None:
         """Add ``transitions [M]`` to the replay buffer, keeping only the entries the loss reads
