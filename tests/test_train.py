@@ -501,3 +501,15 @@ def test_validation_plays_a_frozen_amx_snapshot_of_the_current_weights(tmp_path)
                            "policy.kernel=inductor")
     live = build_trainer(inductor, tmp_path / "inductor")
     assert live.greedy is live.lookahead and live._greedy_policy() is live.lookahead
+
+
+def test_csv_rows_with_new_columns_rewrite_the_header(tmp_path):
+    from ebcadrl.training.trainer import Trainer
+
+    path = tmp_path / "val.csv"
+    Trainer._append_csv(path, {"episode": 0, "SR": 0.5})
+    Trainer._append_csv(path, {"episode": 1, "wall_s": 3.0, "SR": 0.6})  # a newer version resumed it
+    Trainer._append_csv(path, {"episode": 2, "SR": 0.7})
+    rows = list(csv.DictReader(path.open()))
+    assert [r["episode"] for r in rows] == ["0", "1", "2"] and [r["SR"] for r in rows] == ["0.5", "0.6", "0.7"]
+    assert [r["wall_s"] for r in rows] == ["", "3.0", ""]

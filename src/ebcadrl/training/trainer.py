@@ -61,6 +61,7 @@ class Counters:
     best_episode: int = -1
     next_validation: int = 0
     next_checkpoint: int = 0
+    wall_s: float = 0.0  # seconds of this run's wall time so far, over all its sessions (resumes)
 
 
 def epsilon_at(episode: int, start: float, end: float, decay_episodes: int) -> float:
@@ -111,6 +112,7 @@ class Trainer:
             next_checkpoint=cfg.trainer.checkpoint_every_episodes,
         )
         self.ckpt_dir = self.run_dir / "checkpoints"
+        self._clock = time.perf_counter()  # wall time is added to counters.wall_s from here
         self.ws_weights = asdict(cfg.trainer.ws)
         self._pending_rng: dict | None = None
         # algo.lmbda > 0: transitions wait here for their episode's end (its λ-return labels)
@@ -145,9 +147,17 @@ class Trainer:
         return self.ckpt_dir / "best.pt"
 
     # ------------------------------------------------------------ checkpoints
+    def _tick_wall(self) -> float:
+        """Add the wall time since the last tick to ``counters.wall_s``; returns the new total."""
+        now = time.perf_counter()
+        self.counters.wall_s += now - self._clock
+        self._clock = now
+        return self.counters.wall_s
+
     def save(self) -> None:
         """Write ``checkpoints/last.pt`` atomically: model, target, optimizer, replay, counters, RNG
         and the training envs' simulator state."""
+        self._tick_wall()
         state: dict[str, Any] = {
             "method": self.cfg.method,
             "value_network": self.value_network.state_dict(),
@@ -184,6 +194,7 @@ class Trainer:
             group["fused"] = flag  # this run's kernel choice (algo.compile), not the checkpoint's
         self.replay.load_state_dict(state["replay"])
         self.counters = Counters(**state["counters"])
+        self._clock = time.perf_counter()
         self.target_updater.counter = int(state.get("target_counter", 0))
         if self.pending is not None and "pending" in state:
             self.pending.load_state_dict(state["pending"])
@@ -271,7 +282,8 @@ class Trainer:
         if summary["WS"] > c.best_ws:
             c.best_ws, c.best_episode = summary["WS"], c.episodes
             self._save_weights(self.best_path, episode=c.episodes, val=summary)
-        self._append_csv(self.run_dir / "metrics" / "val.csv", {"episode": c.episodes, **summary})
+        row = {"episode": c.episodes, "updates": c.updates, "wall_s": round(self._tick_wall(), 1), **summary}
+        self._append_csv(self.run_dir / "metrics" / "val.csv", row)
         log_scalars(self.logger, {f"val/{k}": v for k, v in summary.items()}, step=c.episodes)
         if self.cfg.logger.video and type(self.logger).__name__ == "WandbLogger":
             self._log_validation_video()
@@ -483,10 +495,24 @@ class Trainer:
 
     @staticmethod
     def _append_csv(path: Path, row: dict[str, Any]) -> None:
+        """Append ``row`` to the CSV at ``path``; a row with new columns (a run resumed by a newer
+        version) rewrites the file under the union of the columns, old rows' new cells empty."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        new = not path.exists()
+        fields: list[str] = []
+        if path.exists():
+            with path.open(newline="") as f:
+                fields = next(csv.reader(f), [])
+        missing = [k for k in row if k not in fields]
+        if fields and missing:
+            with path.open(newline="") as f:
+                rows = list(csv.DictReader(f))
+            fields += missing
+            with path.open("w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=fields)
+                writer.writeheader()
+                writer.writerows(rows)
         with path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row))
-            if new:
+            writer = csv.DictWriter(f, fieldnames=fields or list(row))
+            if not fields:
                 writer.writeheader()
             writer.writerow(row)
