@@ -511,5 +511,6 @@ def test_csv_rows_with_new_columns_rewrite_the_header(tmp_path):
     Trainer._append_csv(path, {"episode": 1, "wall_s": 3.0, "SR": 0.6})  # a newer version resumed it
     Trainer._append_csv(path, {"episode": 2, "SR": 0.7})
     rows = list(csv.DictReader(path.open()))
-    assert [r["episode"] for r in rows] == ["0", "1", "2"] and [r["SR"] for r in rows] == ["0.5", "0.6", "0.7"]
+    assert [r["episode"] for r in rows] == ["0", "1", "2"]
+    assert [r["SR"] for r in rows] == ["0.5", "0.6", "0.7"]
     assert [r["wall_s"] for r in rows] == ["", "3.0", ""]
