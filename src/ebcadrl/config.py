@@ -54,7 +54,8 @@ class AlgoConfig:
     # labelled with λ-returns (target network) and stored when it ends; 1 is the Monte-Carlo return
     lmbda: float = 0.0
     loss: str = "l2"
-    precision: str = "float32"  # of the SGD updates: float32 or bfloat16 (autocast; weights stay float32)
+    # of the SGD updates, imitation's included: float32 or bfloat16 (autocast; weights stay float32)
+    precision: str = "float32"
     # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: ~1.5x the
     # updates/s in bfloat16 on a CPU (with the UnfuseAddmm pass), nothing measurable in float32; the
     # first update compiles (~20 s)

@@ -82,9 +82,11 @@ def fit_value_network(
     batch_size: int,
     progress: bool = True,
     generator: torch.Generator | None = None,
+    precision: str = "float32",
 ) -> list[float]:
     """Regress ``V(features, present)`` on ``value_target`` (MSE, SGD with momentum) over ``data``
-    ``[M]`` for ``epochs`` shuffled passes; returns the mean loss of each epoch."""
+    ``[M]`` for ``epochs`` shuffled passes, forward in ``precision`` (``bfloat16``: autocast, the
+    weights stay float32, as ``algo.precision`` runs the RL updates); returns each epoch's mean loss."""
     optimizer = torch.optim.SGD(network.parameters(), lr=lr, momentum=momentum)
     n = data.batch_size[0]
     losses = []
@@ -94,8 +96,10 @@ def fit_value_network(
         total = 0.0
         for start in range(0, n, batch_size):
             batch = data[order[start : start + batch_size]]
-            value = network(batch["features"], batch["present"])
-            loss = nn.functional.mse_loss(value, batch["value_target"])
+            with torch.autocast(batch["features"].device.type, dtype=torch.bfloat16,
+                                enabled=precision == "bfloat16"):
+                value = network(batch["features"], batch["present"])
+            loss = nn.functional.mse_loss(value.float(), batch["value_target"])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -240,6 +240,7 @@ class Trainer:
             momentum=a.momentum,
             batch_size=a.batch_size,
             progress=self.cfg.trainer.progress,
+            precision=a.precision,
         )
         self._store(data[-a.replay_capacity :])
         self._sync_target()
