@@ -468,19 +468,18 @@ def test_training_acts_through_the_compiled_live_network(tmp_path):
 
 
 @pytest.mark.usefixtures("amx_kernel")
-def test_validation_plays_a_frozen_amx_snapshot_of_the_current_weights(tmp_path):
-    """``policy.compile=true`` in bfloat16 where the AMX kernel runs: acting stays on the compiled live
-    network, while validation (and the test, and the video) play a frozen snapshot through the kernel,
-    retaken at each evaluation: after the weights change, it values candidates bit for bit as a
-    freshly built snapshot of the new weights. ``policy.kernel=inductor`` validates through the live
-    network."""
+def test_training_acts_and_validates_through_a_frozen_amx_snapshot_of_the_current_weights(tmp_path):
+    """``policy.compile=true`` in bfloat16 where the AMX kernel runs: acting, validation (and the test,
+    and the video) play a frozen snapshot through the kernel, retaken after every round of updates and
+    at each evaluation: after the weights change, it values candidates bit for bit as a freshly built
+    snapshot of the new weights. ``policy.kernel=inductor`` acts through the compiled live network."""
     from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
     from ebcadrl.training.builders import build_trainer, make_lookahead
 
-    cfg = compose_cfg("+experiment=smoke", "policy.compile=true", "policy.precision=bfloat16")
+    cfg = compose_cfg("+experiment=smoke", "policy.compile=true", "policy.precision=bfloat16",
+                      "algo.episodes=6")
     trainer = build_trainer(cfg, tmp_path / "amx")
-    assert isinstance(trainer.lookahead.value_network, CompiledValueNetwork)
-    snapshot = trainer.greedy.value_network
+    snapshot = trainer.lookahead.value_network
     assert isinstance(snapshot, FrozenValueNetwork) and snapshot.kernel == "amx"
     obs = trainer.val_env.reset()
 
@@ -488,19 +487,30 @@ def test_validation_plays_a_frozen_amx_snapshot_of_the_current_weights(tmp_path)
         with torch.no_grad():
             return policy.candidate_values(obs)[1]
 
-    before = next_values(trainer._greedy_policy())
+    def fresh():
+        copy = FrozenValueNetwork(trainer.value_network, "bfloat16", kernel="amx")
+        return next_values(make_lookahead(cfg, copy, trainer.val_env))
+
+    before = next_values(trainer._current_lookahead())
     trainer.imitation()  # new weights
-    after = next_values(trainer._greedy_policy())
-    fresh = make_lookahead(cfg, FrozenValueNetwork(trainer.value_network, "bfloat16", kernel="amx"),
-                           trainer.val_env)
-    assert not torch.equal(before, after)
-    assert torch.equal(after, next_values(fresh))
+    after = next_values(trainer._current_lookahead())
+    assert not torch.equal(before, after) and torch.equal(after, fresh())
     assert trainer.validate()["episodes"] == cfg.trainer.val_episodes
+    # whenever the collector acts, the snapshot holds the weights of the last update
+    frozen_at, acted_at = [0], []  # validate() just refroze it, before any update
+    refreeze, forward = snapshot.refreeze, trainer.lookahead.forward
+    snapshot.refreeze = lambda net: (refreeze(net), frozen_at.__setitem__(0, trainer.counters.updates))
+    trainer.lookahead.forward = lambda td: (acted_at.append(trainer.counters.updates - frozen_at[0]),
+                                            forward(td))[1]
+    trainer.reinforcement()
+    assert trainer.counters.updates > 0 and len(acted_at) > 10 and set(acted_at) == {0}
+    assert torch.equal(next_values(trainer.lookahead), fresh())
 
     inductor = compose_cfg("+experiment=smoke", "policy.compile=true", "policy.precision=bfloat16",
                            "policy.kernel=inductor")
     live = build_trainer(inductor, tmp_path / "inductor")
-    assert live.greedy is live.lookahead and live._greedy_policy() is live.lookahead
+    assert isinstance(live.lookahead.value_network, CompiledValueNetwork)
+    assert live._current_lookahead() is live.lookahead
 
 
 def test_csv_rows_with_new_columns_rewrite_the_header(tmp_path):

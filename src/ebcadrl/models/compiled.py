@@ -14,8 +14,8 @@ one for the last, shorter chunk) serves every batch size.
   puts the elementwise work that caps Inductor's graph inside the products' epilogues. The frozen
   copy never sees later updates: build it where the weights no longer change (``ebcadrl.evaluate``,
   ``ebcadrl.bench``), or, through the AMX kernel, retake them with ``refreeze`` (training's
-  validation and test).
-* ``CompiledValueNetwork`` (training's acting, and its validation where the AMX kernel cannot run):
+  acting after every round of updates, its validation and test).
+* ``CompiledValueNetwork`` (training's acting and validation where the AMX kernel cannot run):
   the live network, its weights inputs of the graph (never frozen), so every SGD step or loaded
   checkpoint is seen by the next call; in bfloat16 the autocast runs inside the graph.
 """

@@ -165,17 +165,15 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         seed=cfg.seed + 1_000_003,
     )
     value_network = make_value_network(cfg, device)
-    # policy.compile: act through the compiled live network (it sees every update), and validate and
-    # test through it too unless the AMX kernel runs: then they play a frozen snapshot of the weights,
-    # repacked at each evaluation (~4 ms) and ~2x faster than the live bfloat16 graph
+    # policy.compile: where the AMX kernel runs, act, validate and test through a frozen snapshot of
+    # the weights, repacked (~4 ms) after every round of updates and at each evaluation, ~2x faster
+    # than the live bfloat16 graph; elsewhere through the compiled live network, which sees every update
     acting = value_network
-    if cfg.policy.compile:
+    if cfg.policy.compile and frozen_kernel(value_network, cfg.policy.precision, cfg.policy.kernel) == "amx":
+        acting = FrozenValueNetwork(value_network, cfg.policy.precision, kernel="amx")
+    elif cfg.policy.compile:
         acting = CompiledValueNetwork(value_network, cfg.policy.precision)
     lookahead = make_lookahead(cfg, acting, val_env)
-    greedy = lookahead
-    if cfg.policy.compile and frozen_kernel(value_network, cfg.policy.precision, cfg.policy.kernel) == "amx":
-        snapshot = FrozenValueNetwork(value_network, cfg.policy.precision, kernel="amx")
-        greedy = make_lookahead(cfg, snapshot, val_env)
     loss = VLearningLoss(
         value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss, timeouts=a.timeout_labels
     ).to(device)
@@ -204,7 +202,6 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         test_env=test_env,
         value_network=value_network,
         lookahead=lookahead,
-        greedy=greedy,
         egreedy=make_exploration(cfg, val_env),
         demonstrator=OrcaRobotPolicy(cfg.env.orca, time_step=cfg.env.time_step),
         loss=loss,

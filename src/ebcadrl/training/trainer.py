@@ -95,13 +95,11 @@ class Trainer:
         logger: Logger | None,
         discount: float,
         device: torch.device,
-        greedy: OneStepLookahead | None = None,
     ) -> None:
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.train_env, self.demo_env, self.val_env, self.test_env = train_env, demo_env, val_env, test_env
         self.value_network, self.lookahead, self.egreedy = value_network, lookahead, egreedy
         self.explorer = TensorDictSequential(lookahead, egreedy)
-        self.greedy = lookahead if greedy is None else greedy
         self.demonstrator = demonstrator
         self.loss, self.target_updater, self.optimizer = loss, target_updater, optimizer
         self.replay, self.logger = replay, logger
@@ -258,21 +256,22 @@ class Trainer:
             warnings.simplefilter("ignore", UserWarning)
             self.target_updater.init_()
 
-    def _greedy_policy(self) -> OneStepLookahead:
-        """The lookahead validation, its video and the test play: ``greedy`` (``build_trainer`` gives a
-        frozen snapshot through the AMX kernel where it runs), its snapshot retaken from the current
-        weights; else the acting lookahead, which sees the live network."""
-        network = self.greedy.value_network
+    def _current_lookahead(self) -> OneStepLookahead:
+        """The lookahead, valuing candidates with the current weights: a frozen snapshot through the AMX
+        kernel (``build_trainer`` makes one where it runs) is retaken from them; any other network is
+        the live one. Acting calls it after every round of updates, validation and the test before
+        they play."""
+        network = self.lookahead.value_network
         if isinstance(network, FrozenValueNetwork):
             network.refreeze(self.value_network)
-        return self.greedy
+        return self.lookahead
 
     def validate(self) -> dict[str, float]:
         """Greedy evaluation on the fixed validation scenes; keeps the best model by WS."""
         t = self.cfg.trainer
         _, summary = evaluate_policy(
             self.val_env,
-            self._greedy_policy(),
+            self._current_lookahead(),
             t.val_episodes,
             discount=self.discount,
             ws_weights=self.ws_weights,
@@ -298,7 +297,7 @@ class Trainer:
             self._video_env = CrowdNavEnv(
                 self.cfg.env, self.cfg.entities, self.cfg.reward, num_envs=1, split="val", device=self.device
             )
-        episode = record_episode(self._video_env, self._greedy_policy(), 0)
+        episode = record_episode(self._video_env, self._current_lookahead(), 0)
         log_episode_video(self.logger, render_frames(episode), step=self.counters.episodes)
 
     def test(self) -> dict[str, float]:
@@ -309,7 +308,7 @@ class Trainer:
         t = self.cfg.trainer
         records, summary = evaluate_policy(
             self.test_env,
-            self._greedy_policy(),
+            self._current_lookahead(),
             t.test_episodes,
             discount=self.discount,
             ws_weights=self.ws_weights,
@@ -340,6 +339,7 @@ class Trainer:
         if self._pending_rng is not None:
             set_rng_state(self._pending_rng)
             self._pending_rng = None
+        self._current_lookahead()  # the weights imitation or a checkpoint left
         tracker = EpisodeTracker(
             num_rows,
             time_step=self.cfg.env.time_step,
@@ -375,6 +375,8 @@ class Trainer:
                 updates = len(records) * a.updates_per_episode if c.episodes >= a.warmup_episodes else 0
                 for _ in range(updates):
                     self._update()
+                if updates:
+                    self._current_lookahead()  # acting sees the new weights
                 session_updates += updates
                 c.episodes += len(records)
                 updating_s += time.perf_counter() - tick
