@@ -130,7 +130,7 @@ def test_lambda_labels_train_and_resume_exactly_with_episodes_in_flight(tmp_path
     run(compose_cfg(*args, "algo.episodes=24", "resume=true"), tmp_path / "split")
     a, b = (torch.load(tmp_path / d / "checkpoints" / "last.pt", weights_only=True)
             for d in ("full", "split"))
-    assert a["counters"] == b["counters"]
+    assert run_progress(a) == run_progress(b)
     for key in a["value_network"]:
         assert torch.equal(a["value_network"][key], b["value_network"][key]), key
     with pytest.raises(ValueError, match="algo.lmbda"):
@@ -225,6 +225,11 @@ def test_init_from_a_checkpoint_of_another_model_fails_clearly(ebcadrl_reference
     validate_config(ok)  # the matching model loads
 
 
+def run_progress(state: dict) -> dict:
+    """A checkpoint's counters less the wall time (which no two runs share)."""
+    return {k: v for k, v in state["counters"].items() if k != "wall_s"}
+
+
 def _last_state(run_dir: Path) -> dict:
     return torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
 
@@ -255,7 +260,7 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
 
     finish(cli(*args, f"hydra.run.dir={broken}", "resume=true"))
     a, b = _last_state(full), _last_state(broken)
-    assert a["counters"] == b["counters"]
+    assert run_progress(a) == run_progress(b)
     for key in a["value_network"]:
         assert torch.equal(a["value_network"][key], b["value_network"][key]), key
     for key in a["loss"]:

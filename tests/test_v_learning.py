@@ -191,10 +191,12 @@ def test_set_keys_remapping():
         present=("obs", "mask"),
         reward="rew",
         terminated="term",
+        truncated="trunc",
         value_target="y",
         priority="prio",
     )
     assert ("next", "obs", "rows") in loss.in_keys and ("next", "rew") in loss.in_keys
+    assert ("next", "trunc") in loss.in_keys
     assert ("next", "features") not in loss.in_keys
     src = transitions([1.0, 1.0], [2.0, 4.0], [1.0, 3.0], [False, True])
     td = TensorDict(
@@ -204,6 +206,7 @@ def test_set_keys_remapping():
                 "obs": {"rows": src["next", "features"], "mask": src["next", "present"]},
                 "rew": src["next", "reward"],
                 "term": src["next", "terminated"],
+                "trunc": src["next", "truncated"],
             },
         },
         batch_size=[2],
