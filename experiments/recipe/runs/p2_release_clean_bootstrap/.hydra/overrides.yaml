@@ -1,0 +1,17 @@
+- +experiment=eb_cadrl
+- model.init_from=/work/shared/reference/ebcadrl/eb-cadrl_rl_model_val_state_dict.pt
+- algo.il_episodes=0
+- algo.eps_start=0.05
+- algo.eps_end=0.05
+- algo.episodes=1000
+- trainer.val_every_episodes=250
+- trainer.val_episodes=500
+- algo.precision=bfloat16
+- algo.compile=true
+- policy.precision=bfloat16
+- policy.compile=true
+- env.orca.compile=true
+- trainer.test_checkpoint=last
+- logger=csv
+- algo.warmup_episodes=64
+- algo.timeout_labels=bootstrap
