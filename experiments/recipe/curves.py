@@ -40,11 +40,19 @@ def main() -> None:
     p.add_argument("--out", type=Path, required=True, help="path stem of the CSV and PNG")
     p.add_argument("--reference", type=float, action="append", default=[],
                    help="a horizontal WS line (e.g. the authors' network here, 0.764)")
+    p.add_argument("--wall-offset", action="append", default=[], metavar="NAME=SECONDS",
+                   help="add SECONDS to a run's wall_s (time its val.csv does not count, e.g. an "
+                        "imitation phase run by an older version)")
     args = p.parse_args()
+    offsets = {k: float(v) for k, _, v in (o.partition("=") for o in args.wall_offset)}
     curves = {}
     for item in args.runs:
         name, _, path = item.partition("=")
         curves[name] = read(Path(path))
+        if name in offsets:  # the offset is the wall time up to the first validation, if that lacks it
+            for r in curves[name]:
+                first = r["episode"] == 0 and math.isnan(r["wall_s"])
+                r["wall_s"] = (0.0 if first else r["wall_s"]) + offsets[name]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with args.out.with_suffix(".csv").open("w", newline="") as f:
         writer = csv.writer(f)
