@@ -125,6 +125,8 @@ class VLearningLoss(LossModule):
             terminated: ``[..., 1]`` bool, read as ``("next", terminated)``.
             truncated: ``[..., 1]`` bool (a timeout), read as ``("next", truncated)`` with
                 ``timeouts="terminal"``.
+            done: ``[..., 1]`` bool, the episode's last step, read as ``("next", done)`` by
+                ``td_lambda_targets``.
             value_target: TD label ``[..., 1]`` (read in "store" mode, written in "sample" mode).
             priority: per-sample |V − y| ``[..., 1]``, written to the input.
         """
@@ -134,6 +136,7 @@ class VLearningLoss(LossModule):
         reward: NestedKey = "reward"
         terminated: NestedKey = "terminated"
         truncated: NestedKey = "truncated"
+        done: NestedKey = "done"
         value_target: NestedKey = "value_target"
         priority: NestedKey = "td_error"
 
@@ -198,61 +201,54 @@ class VLearningLoss(LossModule):
         with params.to_module(self.value_network, preserve_module_state=False):
             return self.value_network(features, present)
 
-    def td_targets(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """TD labels ``y = r + γ̄·V̂_target(s')·(1 − stop)`` ``[..., 1]``, no grad, from the TARGET
-        parameters. Reads the next state, ``("next", reward)``, ``("next", terminated)`` and, with
-        ``timeouts="terminal"``, ``("next", truncated)`` (``stop`` = either)."""
+    def _bootstrap(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(reward, stop, V̂(s'))`` ``[..., 1]`` each, no grad: V̂ from the TARGET parameters, set to 0
+        where ``stop`` (``terminated``, or ``truncated`` too with ``timeouts="terminal"``)."""
         k = self.tensor_keys
         reward = tensordict.get(_next(k.reward))
-        terminated = tensordict.get(_next(k.terminated)).bool()
+        stop = tensordict.get(_next(k.terminated)).bool()
         if self.timeouts == "terminal":
-            terminated = terminated | tensordict.get(_next(k.truncated)).bool()
+            stop = stop | tensordict.get(_next(k.truncated)).bool()
         with torch.no_grad():
             next_value = self._value(
                 self.target_value_network_params,
                 tensordict.get(_next(k.features)),
                 tensordict.get(_next(k.present)),
             )
-            if next_value.shape != reward.shape or terminated.shape != reward.shape:
-                raise ValueError(
-                    f"V(s') {tuple(next_value.shape)}, reward {tuple(reward.shape)} and terminated "
-                    f"{tuple(terminated.shape)} must have one shape [..., 1]"
-                )
-            # Select rather than multiply: V̂ of a terminal state may be anything, even non-finite.
-            bootstrap = next_value.masked_fill(terminated, 0.0)
-            return (reward + self.gamma_bar * bootstrap).to(next_value.dtype)
+        if next_value.shape != reward.shape or stop.shape != reward.shape:
+            raise ValueError(
+                f"V(s') {tuple(next_value.shape)}, reward {tuple(reward.shape)} and terminated "
+                f"{tuple(stop.shape)} must have one shape [..., 1]"
+            )
+        # Select rather than multiply: V̂ of a terminal state may be anything, even non-finite.
+        return reward, stop, next_value.masked_fill(stop, 0.0)
+
+    def td_targets(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """TD labels ``y = r + γ̄·V̂_target(s')·(1 − stop)`` ``[..., 1]``, no grad, from the TARGET
+        parameters. Reads the next state, ``("next", reward)``, ``("next", terminated)`` and, with
+        ``timeouts="terminal"``, ``("next", truncated)`` (``stop`` = either)."""
+        reward, _, next_value = self._bootstrap(tensordict)
+        return (reward + self.gamma_bar * next_value).to(next_value.dtype)
 
     def td_lambda_targets(self, episodes: TensorDictBase, lmbda: float) -> torch.Tensor:
         """TD(λ) labels ``[T, 1]`` of whole episodes' transitions ``[T]`` in time order, no grad, from
         the TARGET parameters: ``y_t = r_t + γ̄·[(1 − λ)·V̂(s_{t+1}) + λ·y_{t+1}]`` within an episode and
-        ``y_t = r_t + γ̄·V̂(s_{t+1})·(1 − stop)`` at its last step (``("next", "done")`` marks it; ``stop``
+        ``y_t = r_t + γ̄·V̂(s_{t+1})·(1 − stop)`` at its last step (``("next", done)`` marks it; ``stop``
         as in ``td_targets``). λ = 0 gives ``td_targets``' labels, λ = 1 the Monte-Carlo return
         (bootstrapped at a timeout with ``timeouts="bootstrap"``)."""
         if not 0.0 <= float(lmbda) <= 1.0:
             raise ValueError(f"lmbda must be in [0, 1], got {lmbda}")
         if episodes.batch_dims != 1:
             raise ValueError(f"td_lambda_targets takes transitions [T], got {tuple(episodes.batch_size)}")
-        k = self.tensor_keys
-        done = episodes.get(_next("done")).bool()
+        done = episodes.get(_next(self.tensor_keys.done)).bool()
         if not bool(done[-1]):
             raise ValueError("td_lambda_targets: the last transition must end an episode (('next', 'done'))")
         if float(lmbda) == 0.0:  # TorchRL's vectorised estimate fails on λ = 0; it is the one-step label
             return self.td_targets(episodes)
-        reward = episodes.get(_next(k.reward))
-        stop = episodes.get(_next(k.terminated)).bool()
-        if self.timeouts == "terminal":
-            stop = stop | episodes.get(_next(k.truncated)).bool()
-        with torch.no_grad():
-            next_value = self._value(
-                self.target_value_network_params,
-                episodes.get(_next(k.features)),
-                episodes.get(_next(k.present)),
-            )
-            next_value = next_value.masked_fill(stop, 0.0).to(reward.dtype)  # V̂ of a terminal state: anything
-            labels = vec_td_lambda_return_estimate(
-                self.gamma_bar, float(lmbda), next_value[None], reward[None], done[None],
-                terminated=stop[None],
-            )
+        reward, stop, next_value = self._bootstrap(episodes)
+        labels = vec_td_lambda_return_estimate(
+            self.gamma_bar, float(lmbda), next_value[None], reward[None], done[None], terminated=stop[None]
+        )
         return labels[0].to(next_value.dtype)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
