@@ -43,3 +43,9 @@ def test_episodes_come_out_whole_in_time_order_and_survive_a_checkpoint():
         torch.testing.assert_close(got, torch.tensor(ended))
         assert out["next", "done"].squeeze(-1).sum() == sum(done) and bool(out["next", "done"][-1])
     assert released and pending.length.tolist() == [len(e) for e in expected]
+    # the state holds the held transitions only, not the whole preallocated block behind them
+    state = pending.state_dict()
+    tensors = [*state["transitions"].values(), *state["template"].values()]
+    stored = sum(t.untyped_storage().nbytes() for t in tensors)
+    held = int(pending.length.sum()) + 1
+    assert stored <= held * (2 * 2 * 3 * 4 + 1) + 64  # features and next features, float32; done

@@ -49,7 +49,8 @@ class PendingEpisodes:
         if self._data is not None:
             held = torch.cat([self._data[b, : int(n)] for b, n in enumerate(self.length.tolist())])
             state["transitions"] = held.flatten_keys(".").to_dict()
-            state["template"] = self._data[0, :1].flatten_keys(".").to_dict()
+            # a copy: a view would save the whole [num_rows, max_steps] storage behind it
+            state["template"] = self._data[0, :1].clone().flatten_keys(".").to_dict()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
