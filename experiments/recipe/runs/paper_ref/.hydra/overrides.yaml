@@ -1,0 +1,10 @@
+- +experiment=eb_cadrl
+- algo.precision=bfloat16
+- algo.compile=true
+- policy.precision=bfloat16
+- policy.compile=true
+- env.orca.compile=true
+- trainer.val_every_episodes=500
+- logger=csv
+- trainer.portable_checkpoint=true
+- resume=true
