@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Table 1 at full scale (experiments/table1/README.md): the six methods with the fast recipe on the
+# paper's scene, each tested on the 1000 test scenes with its best checkpoint by validation WS.
+# Two jobs at a time, one core each; ~30 min per job on one core of a 2-core Intel Xeon with AMX.
+# Rerunning continues unfinished jobs from their checkpoints (resume=true).
+set -euo pipefail
+SWEEP=${SWEEP:-multirun/table1}
+common=(+recipe=fast logger=csv trainer.progress=false resume=true hydra/launcher=local_parallel)
+# Every method's first seed, then the second and third seeds of the three entity-aware comparisons.
+python -m ebcadrl.train -m seed=0 +experiment=eb_cadrl,sarl_gp,eb_cadrl_no_type,cadrl,lstm_rl,sarl \
+    "${common[@]}" hydra.sweep.dir="$SWEEP/seed0" "$@"
+python -m ebcadrl.train -m seed=1,2 +experiment=eb_cadrl,sarl_gp,eb_cadrl_no_type \
+    "${common[@]}" hydra.sweep.dir="$SWEEP/seeds12" "$@"
