@@ -66,7 +66,7 @@ def test_run_source_writes_episodes_and_metrics(tiny_run, capsys):
     assert metrics["env_steps"] > 0 and metrics["env_steps_per_s"] > 0 and metrics["wall_s"] > 0
     info = json.loads((out / "info.json").read_text())
     assert info["source"] == "run" and info["weights"].endswith("best.pt") and info["training_episode"] == 24
-    assert info["acting"] == "float32, eager"
+    assert info["acting"] == f"{info['precision']['chosen']}, eager"  # policy.precision: auto, resolved here
     printed = capsys.readouterr().out
     for label in ("SR", "CR(A)", "CR(O)", "Time", "DD(C)", "Danger time", "WS", "env steps/s"):
         assert label in printed

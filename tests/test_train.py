@@ -157,6 +157,13 @@ def test_cli_smoke_run_and_printed_config(tmp_path):
     assert time.perf_counter() - start < 120  # the issue asks for well under a minute; generous on CI
     assert "test (eb_cadrl)" in out
     assert (tmp_path / "config.yaml").is_file() and (tmp_path / ".hydra" / "overrides.yaml").is_file()
+    # the config keeps what was asked (auto), info.json says what ran here and why
+    assert "precision: auto" in (tmp_path / "config.yaml").read_text()
+    info = json.loads((tmp_path / "info.json").read_text())
+    assert info["precision"]["policy.precision"]["chosen"] in ("float32", "bfloat16")
+    assert info["precision"]["algo.precision"]["reason"].startswith("auto: ")
+    assert info["cpu"] and info["acting"]
+    assert "policy.precision: " in out and "algo.precision: " in out
     printed = finish(cli("--cfg", "job", "+experiment=eb_cadrl"))
     assert "collision:" in printed and "entity_type: true" in printed
 

@@ -15,5 +15,5 @@ eps_end: 0.05
 eps_decay_episodes: 25000
 labels: store
 loss: l2
-precision: float32
+precision: auto  # bfloat16 where the device computes it natively (AMX, AVX512-BF16, CUDA), else float32
 compile: false

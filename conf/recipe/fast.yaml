@@ -3,8 +3,7 @@
 # (experiments/recipe/README.md): the paper's network, features, reward, discount, action set and
 # scene, but 500 demonstrations, a low exploration rate, TD(lambda) labels, a quick target cadence
 # and 2000 RL episodes of 25 updates. Applies to every method: `+experiment=sarl_gp +recipe=fast`.
-# bfloat16 and compilation pay on a CPU with AMX (or native bfloat16); elsewhere set
-# algo.precision=float32 policy.precision=float32.
+# Precision stays `auto` (bfloat16 where the CPU or GPU computes it natively, else float32).
 algo:
   il_episodes: 500
   il_epochs: 20
@@ -16,10 +15,8 @@ algo:
   eps_start: 0.15
   eps_end: 0.05
   eps_decay_episodes: 2000
-  precision: bfloat16
   compile: true
 policy:
-  precision: bfloat16
   compile: true
 env:
   orca:

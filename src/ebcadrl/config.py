@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ebcadrl.models.factory import ModelConfig, build_value_network
 from ebcadrl.policy.lookahead import PolicyConfig, validate_policy
+from ebcadrl.runtime import PRECISIONS
 from ebcadrl.sim.entities import EntitiesConfig
 from ebcadrl.sim.env import EnvConfig, validate_env
 from ebcadrl.sim.reward import RewardConfig, validate_reward
@@ -54,8 +55,9 @@ class AlgoConfig:
     # labelled with λ-returns (target network) and stored when it ends; 1 is the Monte-Carlo return
     lmbda: float = 0.0
     loss: str = "l2"
-    # of the SGD updates, imitation's included: float32 or bfloat16 (autocast; weights stay float32)
-    precision: str = "float32"
+    # of the SGD updates, imitation's included: float32 or bfloat16 (autocast; weights stay float32),
+    # or auto: bfloat16 where the device computes it natively, else float32 (runtime.choose_precision)
+    precision: str = "auto"
     # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: ~1.5x the
     # updates/s in bfloat16 on a CPU (with the UnfuseAddmm pass), nothing measurable in float32; the
     # first update compiles (~20 s)
@@ -201,8 +203,8 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(
             f"algo.replay_capacity ({a.replay_capacity}) must be >= algo.batch_size ({a.batch_size})"
         )
-    if a.precision not in ("float32", "bfloat16"):
-        raise ValueError(f"algo.precision must be 'float32' or 'bfloat16', got {a.precision!r}")
+    if a.precision not in PRECISIONS:
+        raise ValueError(f"algo.precision must be one of {list(PRECISIONS)}, got {a.precision!r}")
     if cfg.logger.backend not in LOGGER_BACKENDS:
         raise ValueError(f"logger.backend must be one of {LOGGER_BACKENDS}, got {cfg.logger.backend!r}")
 

@@ -54,6 +54,7 @@ from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.release import load_value_network_weights
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.report import EVAL_PRINT_METRICS, format_value
+from ebcadrl.runtime import choose_precision, cpu_model
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.train import CONF_DIR as TRAIN_CONF_DIR
 from ebcadrl.training.builders import (
@@ -63,6 +64,7 @@ from ebcadrl.training.builders import (
     make_lookahead,
     make_value_network,
     resolve_device,
+    resolve_precisions,
 )
 from ebcadrl.training.checkpoint import load_checkpoint
 from ebcadrl.training.evaluation import evaluate_policy
@@ -257,7 +259,8 @@ class PolicySource:
         net.eval()
         if not self.cfg.policy.compile:
             return net
-        return FrozenValueNetwork(net, self.cfg.policy.precision, kernel=self.cfg.policy.kernel)
+        precision = choose_precision("policy.precision", self.cfg.policy.precision, device).chosen
+        return FrozenValueNetwork(net, precision, kernel=self.cfg.policy.kernel)
 
     def describe(self) -> str:
         """One line naming the source, for logs."""
@@ -504,12 +507,14 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
     batch = min(batch, episodes)
     device = resolve_device(options["device"] or cfg.trainer.device)
     configure_torch(cfg)
+    precisions = resolve_precisions(cfg, device)
     result = evaluate_source(source, split=split, episodes=episodes, batch=batch, device=device,
                              progress=parse_bool("progress", options["progress"]))
     out_dir = output_dir(source, split, overrides, options["out"])
     info = {"source": source.kind, "name": source.name, "method": cfg.method, "weights": source.weights,
             "run": source.run_dir, "training_episode": source.episode, "split": split, "episodes": episodes,
-            "batch": batch, "device": str(device), "acting": result.acting, "overrides": list(overrides)}
+            "batch": batch, "device": str(device), "cpu": cpu_model(), "precision": precisions["policy.precision"],
+            "acting": result.acting, "overrides": list(overrides)}
     write_results(result, out_dir, info)
     s = result.summary
     print(format_summary(s, f"{source.name} [{source.describe()}] — {split}, {episodes} episodes"))

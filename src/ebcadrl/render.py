@@ -340,7 +340,7 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     # Imported here: the trainer imports this module for its validation videos, and the builders import
     # the trainer.
     from ebcadrl.evaluate import parse_float, parse_int, resolve_source, split_arguments
-    from ebcadrl.training.builders import configure_torch, make_env, resolve_device
+    from ebcadrl.training.builders import configure_torch, make_env, resolve_device, resolve_precisions
 
     options, overrides = split_arguments(sys.argv[1:] if argv is None else argv, RENDER_OPTIONS)
     split, fmt = options["split"], options["format"]
@@ -353,6 +353,7 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     cfg = source.cfg
     configure_torch(cfg)
     device = resolve_device(options["device"] or cfg.trainer.device)
+    resolve_precisions(cfg, device)
     env = make_env(cfg, split=split, num_envs=1, device=device, action_mode=source.action_mode)
     episode = record_episode(env, source.make_policy(env), scene)
     fps = parse_float("fps", options["fps"], minimum=1e-3) if options["fps"] else 1.0 / cfg.env.time_step

@@ -18,6 +18,7 @@ from torch import Tensor, nn
 
 from ebcadrl.models.compiled import FROZEN_KERNELS
 from ebcadrl.models.features import robot_centric_features
+from ebcadrl.runtime import PRECISIONS
 from ebcadrl.sim.reward import Outcome, RewardFunction
 from ebcadrl.sim.transition import score_robot_moves
 
@@ -45,7 +46,8 @@ class PolicyConfig:
 
     human_model: ``oracle`` uses the env's exact preview of the entities' next step;
     ``constant_velocity`` extrapolates their current velocities (what a real robot could do).
-    precision: ``float32`` or ``bfloat16`` (autocast of the value network while acting).
+    precision: ``auto``, ``float32`` or ``bfloat16`` (autocast of the value network while acting);
+    ``auto`` takes bfloat16 where the device computes it natively (``runtime.choose_precision``).
     bootstrap_terminal: add γ̄·V(s') also for candidates that end the episode (the paper and the
     authors' release do); ``false`` scores successes, collisions and timeouts by their reward alone.
     compile: act through a compiled value network in ``precision``, with the candidates' moves, rewards
@@ -60,7 +62,7 @@ class PolicyConfig:
     """
 
     human_model: str = "oracle"
-    precision: str = "float32"
+    precision: str = "auto"
     bootstrap_terminal: bool = True
     compile: bool = False
     kernel: str = "auto"
@@ -72,11 +74,11 @@ def validate_policy(cfg: PolicyConfig, prefix: str = "policy") -> None:
         raise ValueError(
             f"{prefix}.human_model must be 'oracle' or 'constant_velocity', got {cfg.human_model!r}"
         )
-    if cfg.precision not in ("float32", "bfloat16"):
-        raise ValueError(f"{prefix}.precision must be 'float32' or 'bfloat16', got {cfg.precision!r}")
+    if cfg.precision not in PRECISIONS:
+        raise ValueError(f"{prefix}.precision must be one of {list(PRECISIONS)}, got {cfg.precision!r}")
     if cfg.kernel not in FROZEN_KERNELS:
         raise ValueError(f"{prefix}.kernel must be one of {list(FROZEN_KERNELS)}, got {cfg.kernel!r}")
-    if cfg.kernel == "amx" and cfg.precision != "bfloat16":
+    if cfg.kernel == "amx" and cfg.precision == "float32":
         raise ValueError(f"{prefix}.kernel 'amx' runs bfloat16 only: set {prefix}.precision=bfloat16 "
                          f"(got {cfg.precision!r}) or {prefix}.kernel=auto")
 
@@ -177,6 +179,9 @@ class OneStepLookahead(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         validate_policy(PolicyConfig(human_model, precision, bootstrap_terminal))
+        if precision not in ("float32", "bfloat16"):
+            raise ValueError(f"OneStepLookahead runs float32 or bfloat16, got {precision!r} "
+                             "(resolve 'auto' with runtime.choose_precision first)")
         self.value_network = value_network
         self.reward_fn = reward_fn
         self.register_buffer("actions", actions.to(torch.float32))  # [A, 2] m/s

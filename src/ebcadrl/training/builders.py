@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import json
+import logging
 import os
 import warnings
 from dataclasses import asdict
@@ -21,9 +23,13 @@ from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
+from ebcadrl.runtime import choose_precision, cpu_model
 from ebcadrl.sim.env import CrowdNavEnv
+from ebcadrl.training.checkpoint import write_text_atomic
 from ebcadrl.training.loggers import make_logger, read_run_id, write_run_id
 from ebcadrl.training.trainer import Trainer
+
+log = logging.getLogger(__name__)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -57,6 +63,18 @@ def configure_torch(cfg: Config) -> None:
     tune_allocator()
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
+
+
+def resolve_precisions(cfg: Config, device: torch.device) -> dict[str, dict[str, str]]:
+    """Replace ``auto`` in ``policy.precision`` and ``algo.precision`` (in place) by what ``device``
+    computes well, log each choice, and return them as ``{key: {"requested", "chosen", "reason"}}``."""
+    choices = {}
+    for section, key in ((cfg.policy, "policy.precision"), (cfg.algo, "algo.precision")):
+        choice = choose_precision(key, section.precision, device)
+        section.precision = choice.chosen
+        log.info("%s: %s (%s)", key, choice.chosen, choice.reason)
+        choices[key] = {"requested": choice.requested, "chosen": choice.chosen, "reason": choice.reason}
+    return choices
 
 
 def make_env(
@@ -114,7 +132,7 @@ def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> O
     """The greedy one-step lookahead over ``env``'s action set, scored by ``env``'s reward. A compiled
     network (``policy.compile``: ``FrozenValueNetwork`` in evaluation, ``CompiledValueNetwork`` in
     training) carries its own precision (no autocast around it), and the candidates' moves, rewards and
-    features are then compiled too."""
+    features are then compiled too. ``policy.precision=auto`` is resolved for ``env``'s device."""
     compiled = isinstance(value_network, (FrozenValueNetwork, CompiledValueNetwork))
     return OneStepLookahead(
         value_network,
@@ -123,7 +141,8 @@ def make_lookahead(cfg: Config, value_network: nn.Module, env: CrowdNavEnv) -> O
         time_step=cfg.env.time_step,
         discount=discount_of(cfg),
         human_model=cfg.policy.human_model,
-        precision="float32" if compiled else cfg.policy.precision,
+        precision="float32" if compiled else choose_precision("policy.precision", cfg.policy.precision,
+                                                              env.device).chosen,
         bootstrap_terminal=cfg.policy.bootstrap_terminal,
         compile_candidates=compiled,
     ).to(env.device)
@@ -147,11 +166,20 @@ def make_replay_buffer(cfg: Config, device: torch.device) -> TensorDictReplayBuf
     )
 
 
+def _acting_kind(acting: nn.Module) -> str:
+    if isinstance(acting, FrozenValueNetwork):
+        return f"{acting.precision}, frozen snapshot, {acting.kernel} kernel"
+    if isinstance(acting, CompiledValueNetwork):
+        return f"{acting.precision}, compiled live network (Inductor)"
+    return "eager, autocast in policy.precision"
+
+
 def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> Trainer:
     """Every component of a training job, top to bottom."""
     a, t = cfg.algo, cfg.trainer
     validate_config(cfg)
     device = resolve_device(t.device)
+    precisions = resolve_precisions(cfg, device)
     train_env = make_train_env(cfg, device)
     eval_envs = min(t.eval_num_envs, max(t.val_episodes, t.test_episodes))
     val_env = make_env(cfg, split="val", num_envs=min(eval_envs, t.val_episodes), device=device)
@@ -173,6 +201,10 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         acting = FrozenValueNetwork(value_network, cfg.policy.precision, kernel="amx")
     elif cfg.policy.compile:
         acting = CompiledValueNetwork(value_network, cfg.policy.precision)
+    runtime = {"cpu": cpu_model(), "device": str(device), "torch": torch.__version__, "threads": t.threads,
+               "precision": precisions, "acting": _acting_kind(acting)}
+    log.info("acting: %s", runtime["acting"])
+    write_text_atomic(json.dumps(runtime, indent=2) + "\n", run_dir / "info.json")
     lookahead = make_lookahead(cfg, acting, val_env)
     loss = VLearningLoss(
         value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss, timeouts=a.timeout_labels
@@ -189,7 +221,7 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         mode=cfg.logger.mode,
         project=cfg.logger.project,
         group=cfg.logger.group or sweep_group,
-        config=asdict(cfg),
+        config={**asdict(cfg), "runtime": runtime},
         run_id=read_run_id(run_dir) if cfg.resume else None,
     )
     write_run_id(run_dir, logger)

@@ -119,6 +119,9 @@ class Trainer:
             max_steps = math.ceil(cfg.env.time_limit / cfg.env.time_step) + 1
             self.pending = PendingEpisodes(train_env.batch_size.numel(), max_steps)
         self._video_env: CrowdNavEnv | None = None
+        if cfg.algo.precision not in ("float32", "bfloat16"):
+            raise ValueError(f"Trainer runs algo.precision float32 or bfloat16, got {cfg.algo.precision!r} "
+                             "(build_trainer resolves 'auto')")
         self._update_autocast = cfg.algo.precision == "bfloat16"
         self._loss_value = self._loss_value_eager
         if cfg.algo.compile:
