@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from ebcadrl import bench
 from ebcadrl.bench import (
     bench_lookahead,
     build_parser,
@@ -76,12 +77,26 @@ def test_sim_quick_as_module(tmp_path):
         capture_output=True, text=True, timeout=180, env=env,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "orca_agent_steps_per_s" in proc.stdout and "RVO2" in proc.stdout  # the table, with the anchor
+    assert "orca_agent_steps_per_s" in proc.stdout and "RVO2 (same run)" in proc.stdout
     records = json.loads(out.read_text())
+    # RVO2 itself, timed in the same run (pyrvo comes with the bench extra that `make setup` installs)
+    (rvo2,) = [r for r in records if r["name"] == "rvo2_agent_steps_per_s"]
+    assert "missing" not in rvo2 and math.isfinite(rvo2["value"]) and rvo2["value"] > 0
+    records = [r for r in records if r is not rvo2]
     check_records(records, {"orca_agent_steps_per_s", "env_steps_per_s", "env_steps_autoreset_per_s"}, {1, 4})
     orca = [r for r in records if r["name"] == "orca_agent_steps_per_s"]
-    assert all(r["rvo2_anchor"] > 0 and r["vs_rvo2"] > 0 for r in orca)
+    assert all(r["rvo2"] == rvo2["value"] and r["vs_rvo2"] == pytest.approx(r["value"] / rvo2["value"])
+               for r in orca)
     assert all(r["vs_b1"] > 0 for r in records)  # every row has its B = 1 figure beside it
+
+
+def test_sim_without_pyrvo_says_so_and_reports_no_ratio(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench, "rvo2_unavailable", lambda: "pyrvo is not installed")
+    records = run_main(tmp_path, "sim", "--quick", "--batches", "1")
+    (rvo2,) = [r for r in records if r["name"] == "rvo2_agent_steps_per_s"]
+    assert rvo2["missing"] == "pyrvo is not installed" and math.isnan(rvo2["value"])
+    orca = [r for r in records if r["name"] == "orca_agent_steps_per_s"]
+    assert orca and all(math.isnan(r["vs_rvo2"]) for r in orca)
     assert all(r["entities"] == 27 for r in records if r["name"].startswith("env_steps"))
 
 

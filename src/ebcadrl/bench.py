@@ -2,7 +2,8 @@
 
 Sections (each prints a table and adds records to ``--json``):
 
-* ``sim``: ORCA agent-steps/s (``orca_bench.benchmark_orca``) beside the RVO2 anchor, and
+* ``sim``: RVO2 itself (``pyrvo``, the ``bench`` extra; one core) on the same scene, ORCA agent-steps/s
+  (``orca_bench.benchmark_orca``) as a ratio to it, and
   ``CrowdNavEnv`` env-steps/s with random actions (the step includes the oracle preview, i.e. the next
   ORCA solve), without resets and with the collector's ``step_and_maybe_reset``.
 * ``lookahead``: ``OneStepLookahead`` decisions/s with the paper-size EB-CADRL network in float32 and
@@ -48,14 +49,13 @@ from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.features import state_chunks
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.models.sarl import SARL
-from ebcadrl.sim.orca_bench import benchmark_orca
+from ebcadrl.sim.orca_bench import benchmark_orca, benchmark_rvo2, rvo2_unavailable
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
 from ebcadrl.training.checkpoint import write_text_atomic
 from ebcadrl.training.evaluation import evaluate_policy
 
 SECTIONS = ("sim", "lookahead", "train", "eval")
 PRECISIONS = ("float32", "bfloat16")
-RVO2_AGENT_STEPS_PER_S = 1.1e5  # Python-RVO2 on one core of the development machine (DESIGN §9)
 ORCA_BENCH_AGENTS = 27  # agents per environment of orca_bench.default_scene (24 moving + 3 static)
 DEFAULT_BATCHES = {"sim": (1, 16, 256, 1024), "lookahead": (1, 16, 256)}
 QUICK_BATCHES = {"sim": (1, 16), "lookahead": (1, 4)}
@@ -168,10 +168,28 @@ def record(name: str, batch: int, value: float, unit: str, opts: BenchOptions, p
 # ------------------------------------------------------------------------------------------------- sim
 
 
-def bench_orca(batch: int, opts: BenchOptions, compile: bool = False) -> dict:
+def bench_rvo2(opts: BenchOptions) -> dict:
+    """RVO2 itself (``benchmark_rvo2``: ``pyrvo``, one core, ``doStep`` only) on the same 27-entity
+    scene, in this run: the baseline the ORCA records are a ratio to. Without ``pyrvo`` the record
+    holds no value and says why (``missing``)."""
+    why = rvo2_unavailable()
+    if why is not None:
+        return {"name": "rvo2_agent_steps_per_s", "batch": 16, "value": float("nan"), "unit": "agent-steps/s",
+                "device": "cpu", "precision": "float64", "threads": 1, "missing": why}
+    calib = benchmark_rvo2(steps=1, warmup=max(opts.warmup, 1))
+    steps = max(1, math.ceil(opts.target_s * calib["value"] / (16 * ORCA_BENCH_AGENTS)))
+    rates = [benchmark_rvo2(steps=steps, warmup=0)["value"] for _ in range(opts.repeats)]
+    median = statistics.median(rates)
+    return record("rvo2_agent_steps_per_s", 16, median, "agent-steps/s", opts, precision="float64",
+                  calls=steps, repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
+                  threads_used=1)
+
+
+def bench_orca(batch: int, opts: BenchOptions, compile: bool = False, rvo2: float = math.nan) -> dict:
     """ORCA agent-steps/s (one agent-step: one of the 27 entities advanced by one 0.25 s step) of
     ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``.
-    ``compile``: with the compiled step (``orca_velocities(compile=True)``)."""
+    ``compile``: with the compiled step (``orca_velocities(compile=True)``); ``rvo2``: RVO2's
+    agent-steps/s measured in this run (``vs_rvo2`` is the ratio; NaN when it was not measured)."""
     device = str(opts.device)
     warm = max(opts.warmup, 1)
     run = functools.partial(benchmark_orca, (batch,), device=device, threads=None, warmup=warm,
@@ -183,7 +201,7 @@ def bench_orca(batch: int, opts: BenchOptions, compile: bool = False) -> dict:
     median = statistics.median(rates)
     return record("orca_agent_steps_per_s", batch, median, "agent-steps/s", opts, calls=steps,
                   compiled=compile, repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
-                  rvo2_anchor=RVO2_AGENT_STEPS_PER_S, vs_rvo2=median / RVO2_AGENT_STEPS_PER_S)
+                  rvo2=rvo2, vs_rvo2=median / rvo2)
 
 
 def bench_env_step(batch: int, opts: BenchOptions, *, autoreset: bool) -> dict:
@@ -220,11 +238,17 @@ def bench_env_step(batch: int, opts: BenchOptions, *, autoreset: bool) -> dict:
 
 
 def run_sim(opts: BenchOptions) -> list[dict]:
-    """The ``sim`` section: ORCA and env throughput for each batch size."""
-    records = []
+    """The ``sim`` section: RVO2 itself, then ORCA (as a ratio to it) and env throughput for each batch
+    size."""
+    rvo2 = bench_rvo2(opts)
+    records = [rvo2]
+    if "missing" in rvo2:
+        progress("sim", f"RVO2 not timed: {rvo2['missing']}")
+    else:
+        progress("sim", f"RVO2 (pyrvo, one core): {rvo2['value']:.3g} agent-steps/s")
     for batch in opts.section_batches("sim"):
         for compile in (False, True) if opts.compile else (False,):
-            records.append(bench_orca(batch, opts, compile))
+            records.append(bench_orca(batch, opts, compile, rvo2=rvo2["value"]))
             label = "orca (compiled)" if compile else "orca"
             progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} agent-steps/s")
         for autoreset, label in ((False, "env.step"), (True, "env.step_and_maybe_reset")):
@@ -747,9 +771,15 @@ def _note(rec: dict) -> str:
 
 
 def _plain_note(rec: dict) -> str:
+    if "missing" in rec:
+        return f"not timed: {rec['missing']}"
+    if rec["name"] == "rvo2_agent_steps_per_s":
+        return "RVO2 itself (pyrvo): one core, doStep only"
     if "vs_rvo2" in rec:
         lines = ", compiled" if rec.get("compiled") else ""
-        return f"RVO2 {rec['rvo2_anchor']:.1e}/s: ×{rec['vs_rvo2']:.2f}{lines}"
+        if math.isnan(rec["vs_rvo2"]):
+            return f"RVO2 not timed in this run{lines}"
+        return f"×{rec['vs_rvo2']:.2f} RVO2 (same run){lines}"
     if "roof_fraction" in rec:
         return f"{rec['roof_fraction']:.0%} of mm roof; {rec['network_gflops']:.3g} inside the network"
     if "network_share" in rec:

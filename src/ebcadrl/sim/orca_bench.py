@@ -11,7 +11,7 @@ import torch
 
 from ebcadrl.sim.orca import orca_velocities, preferred_velocity
 
-__all__ = ["benchmark_orca", "default_scene"]
+__all__ = ["benchmark_orca", "benchmark_rvo2", "default_scene", "rvo2_unavailable"]
 
 
 def default_scene(batch: int, *, num_moving: int = 24, num_static: int = 3, width: float = 11.0,
@@ -105,6 +105,59 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
         if threads is not None:
             torch.set_num_threads(old_threads)
     return records
+
+
+def rvo2_unavailable() -> str | None:
+    """Why RVO2 itself cannot be timed here (a phrase), or None: it needs the ``pyrvo`` bindings
+    (``pip install 'ebcadrl[bench]'``)."""
+    try:
+        import pyrvo  # noqa: F401
+    except ImportError:
+        return "pyrvo (RVO2's Python bindings) is not installed: pip install 'ebcadrl[bench]'"
+    return None
+
+
+def benchmark_rvo2(scenes: int = 16, steps: int = 20, *, warmup: int = 3, time_step: float = 0.25,
+                   seed: int = 0) -> dict:
+    """Agent-steps per second of RVO2 itself (``pyrvo``, one core) on ``default_scene``: one
+    ``RVOSimulator`` per scene with the simulator's ORCA parameters (max_neighbors 10, neighbor_dist
+    10 m, time_horizon 5 s), static discs as agents of max speed 0; only ``doStep`` is timed (the
+    preferred velocities are set between steps, outside the clock). Its cost per scene does not
+    depend on how many scenes there are, so ``scenes`` only sets the sample. Raises ``ImportError``
+    without ``pyrvo``."""
+    import pyrvo
+
+    scene = default_scene(scenes, seed=seed)
+    n = scene["position"].shape[1]
+    pos, goal = scene["position"].tolist(), scene["goal"].tolist()
+    radius, v_pref = scene["radius"].tolist(), scene["v_pref"].tolist()
+    sims = []
+    for b in range(scenes):
+        sim = pyrvo.RVOSimulator(time_step, 10.0, 10, 5.0, 5.0, 0.3, 1.0)
+        for i in range(n):
+            a = sim.add_agent(tuple(pos[b][i]))
+            sim.set_agent_radius(a, radius[b][i])
+            sim.set_agent_max_speed(a, v_pref[b][i])
+        sims.append(sim)
+
+    def set_preferred(b: int, sim) -> None:
+        for i in range(n):
+            p = sim.get_agent_position(i)
+            dx, dy = goal[b][i][0] - p.x, goal[b][i][1] - p.y
+            dist = (dx * dx + dy * dy) ** 0.5
+            speed = min(v_pref[b][i], dist / time_step) / dist if dist > 1e-9 else 0.0
+            sim.set_agent_pref_velocity(i, (dx * speed, dy * speed))
+
+    timed = 0.0
+    for k in range(warmup + steps):
+        for b, sim in enumerate(sims):
+            set_preferred(b, sim)
+            t0 = time.perf_counter()
+            sim.do_step()
+            if k >= warmup:
+                timed += time.perf_counter() - t0
+    return {"name": "rvo2_agent_steps_per_s", "batch": scenes, "value": scenes * n * steps / timed,
+            "unit": "agent-steps/s", "device": "cpu", "compiled": False}
 
 
 if __name__ == "__main__":
