@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from ebcadrl import bench
+from ebcadrl import bench, runtime
 from ebcadrl.bench import (
     bench_lookahead,
     build_parser,
@@ -31,6 +31,7 @@ from ebcadrl.bench import (
 from ebcadrl.config import Config
 from ebcadrl.models import SARL
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
+from ebcadrl.runtime import bfloat16_unsupported
 
 FIELDS = ("name", "batch", "value", "unit", "device", "precision")
 UNITS = {
@@ -103,9 +104,10 @@ def test_sim_without_pyrvo_says_so_and_reports_no_ratio(tmp_path, monkeypatch):
 def test_lookahead_quick(tmp_path):
     records = run_main(tmp_path, "lookahead", "--quick", "--batches", "1")
     check_records(records, {"lookahead_decisions_per_s", "lookahead_gflops", "matmul_roof_gflops"}, {1})
+    native = bfloat16_unsupported(torch.device("cpu")) is None  # emulated bfloat16 is skipped
     assert {(r["name"], r["precision"]) for r in records} == {
         (name, p) for name in ("lookahead_decisions_per_s", "lookahead_gflops", "matmul_roof_gflops")
-        for p in ("float32", "bfloat16")
+        for p in (("float32", "bfloat16") if native else ("float32",))
     }
     for r in records:
         if r["name"] == "lookahead_gflops":
@@ -123,9 +125,21 @@ def test_lookahead_variants_add_the_kernels_with_compile():
     eager = [("float32", False, "eager"), ("bfloat16", False, "eager")]
     inductor = [("float32", True, "inductor"), ("bfloat16", True, "inductor")]
     amx = [("bfloat16", True, "amx")] if amx_unavailable() is None else []
-    assert lookahead_variants(False, torch.device("cpu")) == eager
-    assert lookahead_variants(True, torch.device("cpu")) == eager + inductor + amx
-    assert lookahead_variants(True, torch.device("cuda")) == eager + inductor
+    if bfloat16_unsupported(torch.device("cpu")) is None:
+        assert lookahead_variants(False, torch.device("cpu")) == eager
+        assert lookahead_variants(True, torch.device("cpu")) == eager + inductor + amx
+    if bfloat16_unsupported(torch.device("cuda")) is None:
+        assert lookahead_variants(True, torch.device("cuda")) == eager + inductor
+
+
+def test_lookahead_skips_bfloat16_where_it_is_emulated(monkeypatch):
+    """On a CPU without AMX or AVX512-BF16 (an AMD Zen 3: AVX2 only) bfloat16 is emulated, many times
+    slower than float32, so the section measures float32 only and says why."""
+    monkeypatch.setattr(runtime, "cpu_flags", lambda: frozenset({"avx2", "fma"}))
+    assert lookahead_variants(True, torch.device("cpu")) == [("float32", False, "eager"),
+                                                             ("float32", True, "inductor")]
+    opts = options_from_args(build_parser().parse_args(["train", "--quick"]))
+    assert opts.precision == opts.update_precision == "float32"  # --precision auto
 
 
 @pytest.mark.usefixtures("amx_kernel")
@@ -150,7 +164,9 @@ def test_train_quick(tmp_path):
     assert loop["updates"] == loop["episodes"] * loop["updates_per_episode"]
     assert loop["value"] == pytest.approx(loop["env_steps"] / (loop["acting_s"] + loop["updating_s"]))
     assert loop["steps_per_episode"] == pytest.approx(loop["env_steps"] / loop["episodes"])
-    assert loop["weights"] == "random" and loop["precision"] == loop["update_precision"] == "float32"
+    # the records carry the precision --precision auto chose here
+    auto = "float32" if bfloat16_unsupported(torch.device("cpu")) else "bfloat16"
+    assert loop["weights"] == "random" and loop["precision"] == loop["update_precision"] == auto
     assert loop["epsilon"] == pytest.approx(0.2)  # --epsilon fixes the loop's exploration rate
 
 

@@ -49,6 +49,7 @@ from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.features import state_chunks
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.models.sarl import SARL
+from ebcadrl.runtime import bfloat16_unsupported, choose_precision
 from ebcadrl.sim.orca_bench import benchmark_orca, benchmark_rvo2, rvo2_unavailable
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
 from ebcadrl.training.checkpoint import write_text_atomic
@@ -412,11 +413,17 @@ def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bo
 
 def lookahead_variants(compile: bool, device: torch.device) -> list[tuple[str, bool, str]]:
     """``(precision, compiled, kernel)`` of the lookahead section: eager float32 and bfloat16; with
-    ``compile`` also both through Inductor, and on a CPU with AMX bfloat16 through the AMX kernel."""
-    variants = [(p, False, "eager") for p in PRECISIONS]
+    ``compile`` also both through Inductor, and on a CPU with AMX bfloat16 through the AMX kernel.
+    Where ``device`` only emulates bfloat16 (many times slower) the bfloat16 variants are skipped,
+    with the reason printed."""
+    precisions = PRECISIONS
+    if (why := bfloat16_unsupported(device)) is not None:
+        precisions = ("float32",)
+        progress("lookahead", f"no bfloat16 variants: {why}")
+    variants = [(p, False, "eager") for p in precisions]
     if compile:
-        variants += [(p, True, "inductor") for p in PRECISIONS]
-        reason = "it runs on the CPU only" if device.type != "cpu" else amx_unavailable()
+        variants += [(p, True, "inductor") for p in precisions]
+        reason = "it runs on the CPU only" if device.type != "cpu" else why or amx_unavailable()
         if reason is None:
             variants.append(("bfloat16", True, "amx"))
         else:
@@ -845,9 +852,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="short smoke run: small batches, ~0.05 s per measurement, one repeat")
     p.add_argument("--seconds", type=float, help="seconds per timed repeat (default 1, quick 0.05)")
     p.add_argument("--repeats", type=int, help="timed repeats per measurement, median reported (default 3)")
-    p.add_argument("--precision", choices=PRECISIONS, default="float32",
-                   help="acting precision in train and eval (lookahead always measures both)")
-    p.add_argument("--update-precision", choices=PRECISIONS, default="float32",
+    p.add_argument("--precision", choices=("auto", *PRECISIONS), default="auto",
+                   help="acting precision in train and eval (auto: bfloat16 where native, else float32; "
+                        "lookahead measures both where bfloat16 is native)")
+    p.add_argument("--update-precision", choices=("auto", *PRECISIONS), default="auto",
                    help="precision of the SGD updates in train (algo.precision; bfloat16 = autocast)")
     p.add_argument("--train-envs", type=_int_list, metavar="B,...",
                    help="training envs per training-loop run (default 64,1; quick 2)")
@@ -911,16 +919,17 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
     if args.schedule and (args.schedule < 2 or args.epsilon is not None):
         raise ValueError(f"--schedule must be >= 2 and without --epsilon, got {args.schedule}"
                          + (f" with --epsilon {args.epsilon}" if args.epsilon is not None else ""))
+    device = resolve_bench_device(args.device)
     return BenchOptions(
-        device=resolve_bench_device(args.device),
+        device=device,
         threads=args.threads,
         quick=q,
         batches=args.batches,
         target_s=args.seconds or (0.05 if q else 1.0),
         repeats=args.repeats or (1 if q else 3),
         warmup=1,
-        precision=args.precision,
-        update_precision=args.update_precision,
+        precision=choose_precision("--precision", args.precision, device).chosen,
+        update_precision=choose_precision("--update-precision", args.update_precision, device).chosen,
         train_envs=args.train_envs or ((2,) if q else (64, 1)),
         train_seconds=args.train_seconds or (2.0 if q else 120.0),
         replay_fill=args.replay_fill or (2000 if q else 100_000),

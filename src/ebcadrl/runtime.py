@@ -47,6 +47,8 @@ def cpu_model() -> str:
 def bfloat16_unsupported(device: torch.device) -> str | None:
     """Why ``device`` does not compute bfloat16 natively (a phrase), or None when it does."""
     if device.type == "cuda":
+        if not torch.cuda.is_available():
+            return "CUDA is not available"
         return None if torch.cuda.is_bf16_supported() else f"{torch.cuda.get_device_name(device)} lacks bfloat16"
     if device.type != "cpu":
         return f"bfloat16 on {device.type} is not known to pay"
