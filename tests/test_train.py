@@ -116,6 +116,23 @@ def test_resume_from_a_portable_checkpoint(tmp_path):
     assert rows == sorted(set(rows)) and rows[0] == 0 and max(rows) >= 18  # continued, not restarted
 
 
+def test_a_finished_run_kept_without_checkpoints_resumes_as_finished(tmp_path):
+    # A finished run committed as weights and test only (experiments/*/collect): relaunching its
+    # sweep with resume=true returns its test instead of training it again; a longer algo.episodes
+    # without a checkpoint to continue from is not finished.
+    args = ("+experiment=smoke", *FAST)
+    summary, _ = run(compose_cfg(*args), tmp_path)
+    info = json.loads((tmp_path / "eval" / "test" / "info.json").read_text())
+    assert info["checkpoint"] == "best" and info["training_episodes"] >= 12 and info["episodes"] == 4
+    for name in ("last.pt", "portable.pt", "imitation.pt"):
+        (tmp_path / "checkpoints" / name).unlink(missing_ok=True)
+    again, _ = run(compose_cfg(*args, "resume=true"), tmp_path)
+    assert json.dumps(again, sort_keys=True) == json.dumps(summary, sort_keys=True)  # NaN-safe equality
+    assert not (tmp_path / "checkpoints" / "last.pt").exists()
+    run(compose_cfg(*args, "algo.episodes=14", "resume=true"), tmp_path / "longer")  # fresh dir: trains
+    assert (tmp_path / "longer" / "checkpoints" / "last.pt").exists()
+
+
 def test_lambda_labels_train_and_resume_exactly_with_episodes_in_flight(tmp_path):
     # algo.lmbda > 0: transitions wait for their episode's end. A run stopped at a checkpoint (its
     # episodes in flight saved in last.pt and in portable.pt) and resumed ends exactly where an

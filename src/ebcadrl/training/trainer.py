@@ -306,8 +306,11 @@ class Trainer:
     def test(self) -> dict[str, float]:
         """Evaluate on the test scenes the best model by validation WS (``trainer.test_checkpoint=best``;
         the last one if none was validated) or the final weights (``last``)."""
+        tested = {"checkpoint": "last", "training_episode": self.counters.episodes}
         if self.cfg.trainer.test_checkpoint == "best" and self.best_path.is_file():
-            self.value_network.load_state_dict(load_checkpoint(self.best_path, self.device)["value_network"])
+            best = load_checkpoint(self.best_path, self.device)
+            self.value_network.load_state_dict(best["value_network"])
+            tested = {"checkpoint": "best", "training_episode": best["episode"]}
         t = self.cfg.trainer
         records, summary = evaluate_policy(
             self.test_env,
@@ -319,6 +322,8 @@ class Trainer:
             desc="test",
         )
         write_episodes_csv(records, self.test_metrics_path.parent / "episodes.csv")
+        info = {**tested, "training_episodes": self.counters.episodes, "episodes": t.test_episodes}
+        write_text_atomic(json.dumps(info, indent=2), self.test_metrics_path.parent / "info.json")
         # written last and atomically: a metrics.json is always a finished test (see ``run``)
         write_text_atomic(json.dumps(summary, indent=2, allow_nan=True), self.test_metrics_path)
         log_scalars(self.logger, {f"test/{k}": v for k, v in summary.items()}, step=self.counters.episodes)
@@ -463,10 +468,11 @@ class Trainer:
         """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
         if self.cfg.resume:
             # last.pt is exact; portable.pt (a run moved from another machine) rounds the replay
-            for path in (self.last_path, self.portable_path):
-                if path.is_file():
-                    self.load(path)
-                    break
+            checkpoint = next((p for p in (self.last_path, self.portable_path) if p.is_file()), None)
+            if checkpoint is not None:
+                self.load(checkpoint)
+            elif (summary := self._finished_test()) is not None:
+                return summary  # a finished run kept without its checkpoints (weights and test only)
         if not self.counters.il_done:  # the first checkpoint is written right after imitation
             self.imitation()
             self.validate()  # episode 0: the imitation start, the first point of the curves
@@ -480,6 +486,16 @@ class Trainer:
             if summary.get("episodes") == self.cfg.trainer.test_episodes:
                 return summary
         return self.test()
+
+    def _finished_test(self) -> dict[str, float] | None:
+        """The test summary of a run that trained all ``algo.episodes`` and tested as configured
+        (its ``eval/test/info.json`` says so), else None."""
+        info_path = self.test_metrics_path.parent / "info.json"
+        if not (self.test_metrics_path.is_file() and info_path.is_file()):
+            return None
+        summary, info = json.loads(self.test_metrics_path.read_text()), json.loads(info_path.read_text())
+        done = info.get("training_episodes", -1) >= self.cfg.algo.episodes
+        return summary if done and summary.get("episodes") == self.cfg.trainer.test_episodes else None
 
     @property
     def test_metrics_path(self) -> Path:

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Copy every job of the Table 1 sweep into experiments/table1/runs/ (same folder names): config,
+# overrides, metrics, test episodes and the weights of best.pt / imitation.pt; a job that has not
+# finished its test also keeps checkpoints/portable.pt, so that it continues on another machine:
+#   cp -rn experiments/table1/runs/. multirun/table1/ && bash experiments/table1/run.sh
+# usage: experiments/table1/collect.sh [sweep dir, default multirun/table1]
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+sweep=${1:-multirun/table1}
+for job in "$sweep"/*/*/; do
+  job=${job%/}
+  [ -f "$job/config.yaml" ] || continue
+  dst="$here/runs/$(basename "$(dirname "$job")")/$(basename "$job")"
+  rm -rf "$dst"
+  if [ -f "$job/eval/test/metrics.json" ]; then
+    "$here/../collect_run.sh" "$job" "$dst"
+  else
+    "$here/../collect_run.sh" "$job" "$dst" --portable
+  fi
+done
