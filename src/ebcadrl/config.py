@@ -8,11 +8,16 @@ or a wrong type fails at start with the key's name.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 
 from ebcadrl.models.factory import ModelConfig, build_value_network
@@ -21,7 +26,7 @@ from ebcadrl.runtime import PRECISIONS
 from ebcadrl.sim.entities import EntitiesConfig
 from ebcadrl.sim.env import EnvConfig, validate_env
 from ebcadrl.sim.reward import RewardConfig, validate_reward
-from ebcadrl.sim.scenarios import sample_scenes, validate_scenario
+from ebcadrl.sim.scenarios import SPLIT_OFFSETS, sample_scenes, validate_scenario
 
 
 @dataclass
@@ -124,15 +129,61 @@ class Config:
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     method: str = "eb_cadrl"
     seed: int = 0
-    resume: bool = False
+    resume: bool = False  # continue the run in the run dir (training/run_dir.py: the resume contract)
+    overwrite: bool = False  # discard the run in the run dir and start a new one there
 
 
 LOGGER_BACKENDS = ("wandb", "csv", "tensorboard", "none")
 SCENE_TRIALS = 32
+# The demonstrations' scenes come from the train split at seed + DEMO_SEED_OFFSET (builders.make_env).
+DEMO_SEED_OFFSET = 1_000_003
+# Split seeds are base + SPLIT_OFFSETS[split] (sim/scenarios.py): run seeds below MAX_SEED keep the
+# train and demonstration scene seeds below the validation offset, so the three splits never share a
+# scene; env.scene_seed (the validation and test scenes) stays below the gap between their offsets.
+MAX_SEED = SPLIT_OFFSETS["val"] - DEMO_SEED_OFFSET
+MAX_SCENE_SEED = SPLIT_OFFSETS["test"] - SPLIT_OFFSETS["val"]
+
+
+def non_finite_settings(node: Any, prefix: str = "") -> Iterator[tuple[str, float]]:
+    """(dotted key, value) of every NaN or infinite float in a config dataclass tree (lists included)."""
+    if is_dataclass(node):
+        for f in fields(node):
+            yield from non_finite_settings(getattr(node, f.name), f"{prefix}{f.name}.")
+    elif isinstance(node, (list, tuple)):
+        for i, item in enumerate(node):
+            yield from non_finite_settings(item, f"{prefix}{i}.")
+    elif isinstance(node, float) and not math.isfinite(node):
+        yield prefix.rstrip("."), node
+
+
+def validate_seeds(cfg: Config) -> None:
+    """``seed`` and ``env.scene_seed`` in the ranges where train, validation and test scenes are disjoint."""
+    if not 0 <= cfg.seed < MAX_SEED:
+        raise ValueError(f"seed must be in [0, {MAX_SEED}) (2**40 - {DEMO_SEED_OFFSET}: the training and "
+                         "demonstration scenes then never reach the validation and test scenes), "
+                         f"got {cfg.seed}")
+    if not 0 <= cfg.env.scene_seed < MAX_SCENE_SEED:
+        raise ValueError(f"env.scene_seed must be in [0, 2**40) (the validation and test scenes are then "
+                         f"disjoint from each other and from training), got {cfg.env.scene_seed}")
+
+
+def validate_optimizer(a: AlgoConfig) -> None:
+    """Learning rates and momentum that SGD can run: a diverging setting is refused before it trains."""
+    for key, value in {"algo.lr": a.lr, "algo.il_lr": a.il_lr}.items():
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{key} must be a positive finite learning rate, got {value}")
+    if not 0 <= a.momentum < 1:
+        raise ValueError(f"algo.momentum must be in [0, 1), got {a.momentum}")
 
 
 def validate_config(cfg: Config) -> None:
     """Check the whole run before anything is built; ``ValueError`` names the offending key."""
+    bad = dict(non_finite_settings(cfg))
+    if bad:
+        listed = ", ".join(f"{key}={value}" for key, value in bad.items())
+        raise ValueError(f"every setting must be a finite number, got {listed}")
+    validate_seeds(cfg)
+    validate_optimizer(cfg.algo)
     validate_env(cfg.env)
     validate_scenario(cfg.env.scenario, cfg.entities, cfg.env.robot)  # also checks ``entities``
     # A trial placement: a scene too crowded to place fails here, with the setting's name, not mid-run.
@@ -156,6 +207,7 @@ def validate_config(cfg: Config) -> None:
         "algo.batch_size": a.batch_size,
         "algo.replay_capacity": a.replay_capacity,
         "algo.target_update_episodes": a.target_update_episodes,
+        "algo.updates_per_episode": a.updates_per_episode,
         "trainer.threads": t.threads,
         "trainer.num_workers": t.num_workers,
         "trainer.steps_per_batch": t.steps_per_batch,
@@ -173,16 +225,12 @@ def validate_config(cfg: Config) -> None:
         "algo.il_episodes": a.il_episodes,
         "algo.il_epochs": a.il_epochs,
         "algo.warmup_episodes": a.warmup_episodes,
-        "algo.updates_per_episode": a.updates_per_episode,
         "algo.eps_decay_episodes": a.eps_decay_episodes,
     }.items():
         if value < 0:
             raise ValueError(f"{key} must be >= 0, got {value}")
     if not 0 < a.gamma <= 1:
         raise ValueError(f"algo.gamma must be in (0, 1], got {a.gamma}")
-    for key, value in {"algo.lr": a.lr, "algo.il_lr": a.il_lr}.items():
-        if not value > 0:
-            raise ValueError(f"{key} must be positive, got {value}")
     for key, value in {"algo.eps_start": a.eps_start, "algo.eps_end": a.eps_end}.items():
         if not 0 <= value <= 1:
             raise ValueError(f"{key} must be in [0, 1], got {value}")
@@ -229,9 +277,65 @@ def register_configs() -> None:
         OmegaConf.register_new_resolver("short_dirname", short_dirname)
 
 
+def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:
+    """Dotted keys of ``node`` that its schema dataclasses do not declare.
+
+    Hydra's ``+key=value`` adds a key even to a structured config (``force_add``), so a misspelt
+    ``+algo.episodez=5`` would be stored and silently ignored; this finds such keys."""
+    schema = OmegaConf.get_type(node)
+    declared = {f.name for f in fields(schema)} if is_dataclass(schema) else None
+    found = []
+    for key in node.keys():
+        name = f"{prefix}{key}"
+        if declared is not None and key not in declared:
+            found.append(name)
+            continue
+        child = node._get_node(key)
+        if isinstance(child, DictConfig) and not child._is_none() and not child._is_missing():
+            found += unknown_keys(child, f"{name}.")
+    return found
+
+
+def check_known_keys(cfg: DictConfig) -> None:
+    """``ValueError`` naming every key the schema does not have (see ``unknown_keys``)."""
+    unknown = unknown_keys(cfg)
+    if unknown:
+        raise ValueError(f"{', '.join(unknown)}: not a config key (a typo? '+' adds keys but the schema in "
+                         "ebcadrl/config.py has no such setting); check the spelling")
+
+
+def check_presets(overrides: Sequence[str], conf_dir: str | Path) -> None:
+    """Refuse a list of experiment presets of which more than one sets ``method``: Hydra would merge them
+    and the last would silently win (``+experiment=[cadrl,sarl]`` is SARL). A method preset combines with
+    modifiers that set no method (``+experiment=[cadrl,smoke]``)."""
+    try:
+        parsed = OverridesParser.create().parse_overrides(list(overrides))
+    except HydraException:
+        return  # Hydra reports malformed overrides itself
+    for override in parsed:
+        if override.key_or_group != "experiment" or override.is_sweep_override():
+            continue
+        names = override.value()
+        if not isinstance(names, list):
+            continue
+        methods = [str(n) for n in names if "method" in _preset(conf_dir, str(n))]
+        if len(methods) > 1:
+            listed = override.get_value_element_as_str()
+            raise ValueError(f"experiment={listed}: presets {', '.join(methods)} each set the method and a "
+                             "run has one; combine one of them with modifiers such as smoke")
+
+
+def _preset(conf_dir: str | Path, name: str) -> dict:
+    path = Path(conf_dir) / "experiment" / f"{name}.yaml"
+    loaded = OmegaConf.to_container(OmegaConf.load(path)) if path.is_file() else {}
+    return loaded if isinstance(loaded, dict) else {}
+
+
 def to_objects(cfg: DictConfig | Config) -> Config:
-    """The typed ``Config`` dataclass tree of a (validated) DictConfig."""
+    """The typed ``Config`` dataclass tree of a composed DictConfig; ``ValueError`` for keys the schema
+    lacks (``check_known_keys``)."""
     if isinstance(cfg, Config):
         return cfg
+    check_known_keys(cfg)
     obj: Any = OmegaConf.to_object(cfg)
     return obj

@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase, ParallelEnv
 from torchrl.modules import EGreedyModule
 
 from ebcadrl.allocator import tune_allocator
-from ebcadrl.config import Config, validate_config
+from ebcadrl.config import DEMO_SEED_OFFSET, Config, validate_config
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork, frozen_kernel
 from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
@@ -190,7 +190,7 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         num_envs=cfg.env.num_envs,
         device=device,
         action_mode="velocity",
-        seed=cfg.seed + 1_000_003,
+        seed=cfg.seed + DEMO_SEED_OFFSET,
     )
     value_network = make_value_network(cfg, device)
     # policy.compile: where the AMX kernel runs, act, validate and test through a frozen snapshot of
