@@ -64,6 +64,10 @@ class Counters:
     wall_s: float = 0.0  # seconds of this run's wall time so far, over all its sessions (resumes)
 
 
+class TrainingDiverged(RuntimeError):
+    """A non-finite loss or non-finite weights: the run stops before it writes a checkpoint of them."""
+
+
 def epsilon_at(episode: int, start: float, end: float, decay_episodes: int) -> float:
     """Linear ε schedule: ``start`` at episode 0 to ``end`` at ``decay_episodes``, then ``end``."""
     if decay_episodes <= 0:
@@ -113,6 +117,10 @@ class Trainer:
         self._clock = time.perf_counter()  # wall time is added to counters.wall_s from here
         self.ws_weights = asdict(cfg.trainer.ws)
         self._pending_rng: dict | None = None
+        # the sum of the RL losses since the last check: non-finite once any of them was (the check
+        # reads it once per round of updates, not once per update)
+        self._loss_sum = torch.zeros((), device=device)
+        self._saved_episode: int | None = None  # the episode of the last checkpoint written or loaded
         # algo.lmbda > 0: transitions wait here for their episode's end (its λ-return labels)
         self.pending: PendingEpisodes | None = None
         if cfg.algo.lmbda > 0:
@@ -157,7 +165,9 @@ class Trainer:
 
     def save(self) -> None:
         """Write ``checkpoints/last.pt`` atomically: model, target, optimizer, replay, counters, RNG
-        and the training envs' simulator state."""
+        and the training envs' simulator state. Non-finite weights are never saved: the run stops
+        (``TrainingDiverged``) and keeps its last finite checkpoint."""
+        self._check_weights()
         self._tick_wall()
         state: dict[str, Any] = {
             "method": self.cfg.method,
@@ -178,6 +188,37 @@ class Trainer:
         save_atomic(state, self.last_path)
         if self.cfg.trainer.portable_checkpoint:
             save_atomic(pack_checkpoint(state), self.portable_path)
+        self._saved_episode = self.counters.episodes
+
+    # ------------------------------------------------------------ divergence
+    def _diverged(self, what: str, keys: str) -> TrainingDiverged:
+        """The error that stops a diverged run: where, what, the likely keys, the checkpoint kept."""
+        c = self.counters
+        kept = (f"checkpoints/last.pt keeps episode {self._saved_episode}, the last finite state"
+                if self._saved_episode is not None else "no checkpoint was written")
+        return TrainingDiverged(f"training diverged at episode {c.episodes} (update {c.updates}): {what}; "
+                                f"start a new run with a smaller {keys}; {kept}")
+
+    def _rl_keys(self) -> str:
+        a = self.cfg.algo
+        return f"algo.lr (now {a.lr}) or algo.momentum (now {a.momentum})"
+
+    def _check_loss(self) -> None:
+        """Stop on a non-finite RL loss since the last check (one host sync)."""
+        if not bool(torch.isfinite(self._loss_sum)):
+            raise self._diverged("a non-finite loss", self._rl_keys())
+        self._loss_sum.zero_()
+
+    def _check_weights(self) -> None:
+        """Stop on non-finite weights (before they are saved, validated or tested)."""
+        finite = torch.stack([torch.isfinite(p).all() for p in self.value_network.parameters()]).all()
+        if not bool(finite):
+            keys = self._rl_keys() if self.counters.il_done else self._il_keys()
+            raise self._diverged("non-finite weights", keys)
+
+    def _il_keys(self) -> str:
+        a = self.cfg.algo
+        return f"algo.il_lr (now {a.il_lr}) or algo.momentum (now {a.momentum}) (the imitation fit)"
 
     def load(self, path: Path) -> None:
         """Restore everything ``save`` wrote, from ``last.pt`` or ``portable.pt`` (call before the
@@ -195,6 +236,7 @@ class Trainer:
             group["fused"] = flag  # this run's kernel choice (algo.compile), not the checkpoint's
         self.replay.load_state_dict(state["replay"])
         self.counters = Counters(**state["counters"])
+        self._saved_episode = self.counters.episodes
         self._clock = time.perf_counter()
         self.target_updater.counter = int(state.get("target_counter", 0))
         if self.pending is not None and "pending" in state:
@@ -243,6 +285,9 @@ class Trainer:
             progress=self.cfg.trainer.progress,
             precision=a.precision,
         )
+        if not all(math.isfinite(x) for x in losses):
+            raise self._diverged("a non-finite loss in the imitation fit", self._il_keys())
+        self._check_weights()
         self._store(data[-a.replay_capacity :])
         self._sync_target()
         self._save_weights(self.ckpt_dir / "imitation.pt", episode=0)  # the start RL is compared with
@@ -271,6 +316,7 @@ class Trainer:
 
     def validate(self) -> dict[str, float]:
         """Greedy evaluation on the fixed validation scenes; keeps the best model by WS."""
+        self._check_weights()
         t = self.cfg.trainer
         _, summary = evaluate_policy(
             self.val_env,
@@ -384,6 +430,7 @@ class Trainer:
                 for _ in range(updates):
                     self._update()
                 if updates:
+                    self._check_loss()
                     self._current_lookahead()  # acting sees the new weights
                 session_updates += updates
                 c.episodes += len(records)
@@ -462,6 +509,7 @@ class Trainer:
         loss.backward()
         self.optimizer.step()
         self.target_updater.step()
+        self._loss_sum += loss.detach()  # no host sync here: _check_loss reads it after the round
         self.counters.updates += 1
 
     def run(self) -> dict[str, float]:
@@ -473,6 +521,9 @@ class Trainer:
                 self.load(checkpoint)
             elif (summary := self._finished_test()) is not None:
                 return summary  # a finished run kept without its checkpoints (weights and test only)
+            else:  # killed before its first checkpoint: it starts over, and so do its metrics
+                for name in ("train.csv", "val.csv"):
+                    self._truncate_csv(self.run_dir / "metrics" / name, -1)
         if not self.counters.il_done:  # the first checkpoint is written right after imitation
             self.imitation()
             self.validate()  # episode 0: the imitation start, the first point of the curves
