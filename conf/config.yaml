@@ -13,14 +13,21 @@ defaults:
 
 method: eb_cadrl
 seed: 0
-resume: false
+resume: false     # continue the run in the run dir (src/ebcadrl/training/run_dir.py: what may change)
+overwrite: false  # discard the run in the run dir and start a new one
 
 hydra:
+  # ebcadrl.train writes .hydra/ itself once the run dir's contract is checked, so that a refused
+  # command leaves the run's record untouched (training/run_dir.py)
+  output_subdir: null
+  callbacks:
+    sweep_failures:  # a failed sweep job is reported, the others run; the sweep then exits non-zero
+      _target_: ebcadrl.training.sweeps.SweepFailures
   job:
     chdir: false
     config:
       override_dirname:  # sweep job dirs are named after what defines the run, not how it was watched
-        exclude_keys: [logger, trainer.progress, trainer.threads, trainer.device, resume]
+        exclude_keys: [logger, trainer.progress, trainer.threads, trainer.device, resume, overwrite]
   run:
     dir: outputs/${method}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -2,7 +2,10 @@
 
 Builds every component top to bottom from the Hydra config (envs, value network, lookahead policy,
 exploration, loss, target updater, optimizer, replay buffer, logger), hands them to ``Trainer`` and
-writes everything to the Hydra run dir.
+writes everything to the Hydra run dir. Before anything is written the config is checked and the run
+dir's contract applied (``training/run_dir.py``: resume, overwrite, refusals). A job that fails ends a
+single run with a one-line error; in a multirun it is recorded and the sweep goes on
+(``training/sweeps.py``).
 """
 
 from __future__ import annotations
@@ -13,11 +16,14 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from ebcadrl.config import Config, register_configs, to_objects, validate_config
+from ebcadrl.config import Config, check_presets, register_configs, to_objects, validate_config
 from ebcadrl.training.builders import build_trainer, configure_torch
 from ebcadrl.training.loggers import close_logger
+from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
+from ebcadrl.training.sweeps import record_failure
+from ebcadrl.training.trainer import TrainingDiverged
 
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 log = logging.getLogger(__name__)
@@ -41,21 +47,60 @@ def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> tuple[
     return summary, (best_ws if math.isfinite(best_ws) else math.nan)
 
 
+class JobRefused(Exception):
+    """A job that cannot start or go on; its message is the one line to print."""
+
+
+def start(dcfg: DictConfig, run_dir: Path, overrides: list[str]) -> Config:
+    """Check the requested run (presets, schema, values, the run dir's contract), then record it in
+    ``run_dir``; nothing is written before every check has passed."""
+    try:
+        check_presets(overrides, CONF_DIR)
+        cfg = to_objects(dcfg)
+        validate_config(cfg)
+    except ValueError as err:
+        raise JobRefused(f"invalid configuration: {err}") from None
+    try:
+        prepare_run_dir(dcfg, run_dir)
+    except RunDirError as err:
+        raise JobRefused(str(err)) from None
+    record_run(dcfg, run_dir, HydraConfig.instance().cfg)
+    return cfg
+
+
+def train_job(dcfg: DictConfig, hc: DictConfig) -> float:
+    """One job: start it, train it; returns the best validation WS."""
+    run_dir = Path(hc.runtime.output_dir)
+    multirun = hc.mode.name == "MULTIRUN"
+    cfg = start(dcfg, run_dir, list(hc.overrides.task))
+    try:
+        _, best_val_ws = run(cfg, run_dir, sweep_group=Path(hc.sweep.dir).name if multirun else None)
+    except TrainingDiverged as err:
+        raise JobRefused(str(err)) from None
+    return float(best_val_ws)
+
+
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
 def main(dcfg: DictConfig) -> float:
     """Hydra entry point; returns the best validation WS, the objective of ``hydra/sweeper=optuna_ws``
-    (the test split never chooses anything)."""
+    (the test split never chooses anything). In a multirun a failed job is logged and recorded and
+    returns NaN, so that the sweep goes on (``training/sweeps.py`` lists the failures at its end)."""
     hc = HydraConfig.get()
-    run_dir = Path(hc.runtime.output_dir)
-    sweep_group = Path(hc.sweep.dir).name if hc.mode.name == "MULTIRUN" else None
-    cfg = to_objects(dcfg)
+    if hc.mode.name != "MULTIRUN":
+        try:
+            return train_job(dcfg, hc)
+        except JobRefused as err:
+            raise SystemExit(f"ebcadrl.train: {err}") from None
     try:
-        validate_config(cfg)
-    except ValueError as err:
-        raise SystemExit(f"ebcadrl.train: invalid configuration: {err}") from None
-    OmegaConf.save(dcfg, run_dir / "config.yaml", resolve=True)
-    _, best_val_ws = run(cfg, run_dir, sweep_group=sweep_group)
-    return float(best_val_ws)
+        return train_job(dcfg, hc)
+    except JobRefused as err:
+        message = str(err)
+        log.error("ebcadrl.train: %s", message)
+    except Exception as err:  # any failure of one job: the sweep's other jobs still run
+        log.exception("ebcadrl.train: job %s failed", hc.job.num)
+        message = f"{type(err).__name__}: {err}"
+    record_failure(hc.sweep.dir, hc.job.num, list(hc.overrides.task), message)
+    return math.nan
 
 
 if __name__ == "__main__":

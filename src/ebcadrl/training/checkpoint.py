@@ -10,6 +10,10 @@ from typing import Any, BinaryIO
 
 import torch
 
+# mkstemp creates files 0600; the replaced file gets the mode a plain open() would give it
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
 
 def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     """``write`` a temporary file in ``path``'s folder, fsync, then rename it over ``path``.
@@ -20,6 +24,7 @@ def _replace_atomically(path: str | Path, write: Callable[[BinaryIO], None]) -> 
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
