@@ -53,7 +53,7 @@ def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
 
 def test_run_source_writes_episodes_and_metrics(tiny_run, capsys):
     result = main([f"run={tiny_run}", "episodes=5", "batch=2", "progress=false"])
-    out = tiny_run / "eval" / "test"
+    out = tiny_run / "eval" / "test-episodes=5"  # not the training's own test (trainer.test_episodes)
     assert result.out_dir == out
     columns, rows = read_rows(out / "episodes.csv")
     assert columns == CSV_COLUMNS and len(rows) == 5
@@ -80,9 +80,37 @@ def test_run_source_writes_episodes_and_metrics(tiny_run, capsys):
 def test_scenario_overrides_get_their_own_folder(tiny_run):
     main([f"run={tiny_run}", "split=val", "episodes=2", "progress=false", "entities.child.count=[2,2]"])
     folders = sorted(p.name for p in (tiny_run / "eval").iterdir())
-    assert folders == ["val-entities.child.count=_2,2_"]
+    assert folders == ["val-episodes=2,entities.child.count=_2,2_"]
     _, rows = read_rows(tiny_run / "eval" / folders[0] / "episodes.csv")
     assert len(rows) == 2
+
+
+def test_evaluation_never_overwrites_the_trainings_own_test(tmp_path):
+    """A run's eval/test is its training's test: other episodes, another checkpoint or overrides go to
+    their own folders, and only a replay of exactly that test (its episodes, its checkpoint) writes there."""
+    run = make_tiny_run(tmp_path / "run", **{"trainer.test_episodes": 3, "trainer.test_checkpoint": "best"})
+    own = run / "eval" / "test"
+    own.mkdir(parents=True)
+    (own / "metrics.json").write_text('{"episodes": 3}')
+    ckpts = run / "checkpoints"
+    torch.save(torch.load(ckpts / "best.pt", weights_only=True), ckpts / "last.pt")
+    for argv, folder in [(["episodes=2"], "test-episodes=2"),
+                         (["episodes=3", "checkpoint=last"], "test-checkpoint=last"),
+                         (["episodes=3", "env.time_limit=5.0"], "test-env.time_limit=5.0")]:
+        result = main([f"run={run}", "progress=false", *argv])
+        assert result.out_dir == run / "eval" / folder
+        assert json.loads((own / "metrics.json").read_text()) == {"episodes": 3}
+    replay = main([f"run={run}", "episodes=3", "progress=false"])  # the training's test, played again
+    assert replay.out_dir == own and json.loads((own / "metrics.json").read_text())["episodes"] == 3
+
+
+def test_a_config_key_the_schema_lacks_is_refused(tiny_run):
+    with pytest.raises(ValueError, match="episodez: not a config key"):
+        main(["policy=orca", "+episodez=5"])
+    with pytest.raises(ValueError, match="algo.episodez: not a config key"):
+        main([f"run={tiny_run}", "+algo.episodez=5"])
+    with pytest.raises(ValueError, match="presets cadrl, sarl each set the method"):
+        main(["policy=orca", "+experiment=[cadrl,sarl]"])
 
 
 def test_checkpoint_choice(tiny_run):

@@ -22,9 +22,12 @@ Output: ``eval/<split>/episodes.csv`` (one row per episode, ``metrics.CSV_COLUMN
 ``eval/<split>/metrics.json`` (``metrics.summarize`` keys plus ``env_steps``, ``wall_s``,
 ``env_steps_per_s``) and ``eval/<split>/info.json`` (source, checkpoint, overrides), under the run dir,
 or under ``out`` (default ``outputs/eval/<name>`` for the other sources). An ``out`` folder also gets the
-resolved ``config.yaml``, so that ``ebcadrl.report`` treats it as a run. A run evaluated with config
-overrides writes to ``eval/<split>-<overrides>``, so that its own test results are never overwritten by
-another scenario's.
+resolved ``config.yaml``, so that ``ebcadrl.report`` treats it as a run. In a run dir, ``eval/test`` is
+the training's own test: an evaluation writes there only when it replays exactly that test (split test,
+``trainer.test_episodes`` episodes, the checkpoint the training tested, no config overrides), and
+otherwise to ``eval/<split>-<what differs>``, e.g. ``eval/test-episodes=2`` or
+``eval/val-episodes=2,entities.child.count=_2,2_`` (for ``split=val`` the reference is
+``trainer.val_episodes``). ``batch`` and ``device`` name no folder: the scenes and the policy are the same.
 """
 
 from __future__ import annotations
@@ -48,7 +51,15 @@ from omegaconf.errors import OmegaConfBaseException
 from tensordict import TensorDictBase
 from torch import nn
 
-from ebcadrl.config import Config, register_configs, to_objects, validate_config
+from ebcadrl.config import (
+    Config,
+    check_known_keys,
+    check_presets,
+    register_configs,
+    short_dirname,
+    to_objects,
+    validate_config,
+)
 from ebcadrl.metrics import EpisodeRecord, write_episodes_csv
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.release import load_value_network_weights
@@ -147,6 +158,7 @@ def overrides_slug(overrides: Sequence[str]) -> str:
 def compose_config(overrides: Sequence[str]) -> DictConfig:
     """The config of ``conf/config.yaml`` with Hydra ``overrides`` (full grammar, schema-checked)."""
     register_configs()
+    check_presets(overrides, CONF_DIR)
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             return compose(config_name="config", overrides=list(overrides))
@@ -211,6 +223,7 @@ def load_run_config(run_dir: Path, overrides: Sequence[str]) -> DictConfig:
     except Exception as err:  # OmegaConf raises several error types; name the file in all of them
         raise ValueError(f"run={run_dir}: config.yaml does not fit the config schema: {err}") from err
     dcfg = apply_overrides(dcfg, overrides)
+    check_known_keys(dcfg)  # a '+key=…' the schema lacks
     return OmegaConf.merge(schema, dcfg)  # re-check the overridden values' types
 
 
@@ -447,12 +460,33 @@ def write_results(result: EvalResult, out_dir: Path, info: Mapping[str, Any]) ->
     return out_dir
 
 
-def output_dir(source: PolicySource, split: str, overrides: Sequence[str], out: str | None) -> Path:
+def tested_weights(run_dir: Path, cfg: Config) -> Path:
+    """The checkpoint a run's own test played (``trainer.test_checkpoint``; ``last.pt`` if no best)."""
+    best, last = run_dir / "checkpoints" / "best.pt", run_dir / "checkpoints" / "last.pt"
+    return best if cfg.trainer.test_checkpoint == "best" and best.is_file() else last
+
+
+def run_eval_tag(source: PolicySource, split: str, episodes: int, overrides: Sequence[str]) -> str:
+    """The ``eval/`` folder name of an evaluation of a run: ``split``, plus whatever makes it differ
+    from the training's own evaluation of that split (module docstring)."""
+    assert source.run_dir is not None and source.weights is not None
+    t = source.cfg.trainer
+    parts = []
+    if episodes != (t.test_episodes if split == "test" else t.val_episodes):
+        parts.append(f"episodes={episodes}")
+    if source.weights.resolve() != tested_weights(source.run_dir, source.cfg).resolve():
+        parts.append(f"checkpoint={source.weights.stem}")
+    parts += overrides
+    return short_dirname(f"{split}-{overrides_slug(parts)}") if parts else split
+
+
+def output_dir(source: PolicySource, split: str, overrides: Sequence[str], out: str | None,
+               episodes: int) -> Path:
     """Where results go (see the module docstring); writes ``config.yaml`` for non-run sources."""
-    tag = f"{split}-{overrides_slug(overrides)}" if overrides and source.kind == "run" else split
     if source.kind == "run" and out is None:
         assert source.run_dir is not None
-        return source.run_dir / "eval" / tag
+        return source.run_dir / "eval" / run_eval_tag(source, split, episodes, overrides)
+    tag = f"{split}-{overrides_slug(overrides)}" if overrides and source.kind == "run" else split
     base = Path(out) if out is not None else Path("outputs") / "eval" / (
         source.name + (f"-{overrides_slug(overrides)}" if overrides else ""))
     base.mkdir(parents=True, exist_ok=True)
@@ -510,7 +544,7 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
     precisions = resolve_precisions(cfg, device)
     result = evaluate_source(source, split=split, episodes=episodes, batch=batch, device=device,
                              progress=parse_bool("progress", options["progress"]))
-    out_dir = output_dir(source, split, overrides, options["out"])
+    out_dir = output_dir(source, split, overrides, options["out"], episodes)
     info = {"source": source.kind, "name": source.name, "method": cfg.method, "weights": source.weights,
             "run": source.run_dir, "training_episode": source.episode, "split": split, "episodes": episodes,
             "batch": batch, "device": str(device), "cpu": cpu_model(), "precision": precisions["policy.precision"],
