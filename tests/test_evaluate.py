@@ -53,7 +53,7 @@ def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
 
 def test_run_source_writes_episodes_and_metrics(tiny_run, capsys):
     result = main([f"run={tiny_run}", "episodes=5", "batch=2", "progress=false"])
-    out = tiny_run / "eval" / "test-episodes=5"  # not the training's own test (trainer.test_episodes)
+    out = tiny_run / "eval" / "test-episodes=5"  # eval/test is the training's own test
     assert result.out_dir == out
     columns, rows = read_rows(out / "episodes.csv")
     assert columns == CSV_COLUMNS and len(rows) == 5
@@ -86,22 +86,24 @@ def test_scenario_overrides_get_their_own_folder(tiny_run):
 
 
 def test_evaluation_never_overwrites_the_trainings_own_test(tmp_path):
-    """A run's eval/test is its training's test: other episodes, another checkpoint or overrides go to
-    their own folders, and only a replay of exactly that test (its episodes, its checkpoint) writes there."""
-    run = make_tiny_run(tmp_path / "run", **{"trainer.test_episodes": 3, "trainer.test_checkpoint": "best"})
+    """A run's eval/test is its training's test: an evaluation goes to a folder named after its episodes,
+    a named checkpoint and its overrides, even one with the training's own episodes and checkpoint."""
+    run = make_tiny_run(tmp_path / "run", **{"trainer.test_episodes": 3})
     own = run / "eval" / "test"
     own.mkdir(parents=True)
-    (own / "metrics.json").write_text('{"episodes": 3}')
+    written = {name: f'{{"{name}": 1}}' for name in ("metrics.json", "episodes.csv", "info.json")}
+    for name, text in written.items():
+        (own / name).write_text(text)
     ckpts = run / "checkpoints"
     torch.save(torch.load(ckpts / "best.pt", weights_only=True), ckpts / "last.pt")
     for argv, folder in [(["episodes=2"], "test-episodes=2"),
-                         (["episodes=3", "checkpoint=last"], "test-checkpoint=last"),
-                         (["episodes=3", "env.time_limit=5.0"], "test-env.time_limit=5.0")]:
+                         (["episodes=3"], "test-episodes=3"),
+                         (["episodes=3", "checkpoint=last"], "test-episodes=3,checkpoint=last"),
+                         (["episodes=3", "env.time_limit=5.0"], "test-episodes=3,env.time_limit=5.0")]:
         result = main([f"run={run}", "progress=false", *argv])
         assert result.out_dir == run / "eval" / folder
-        assert json.loads((own / "metrics.json").read_text()) == {"episodes": 3}
-    replay = main([f"run={run}", "episodes=3", "progress=false"])  # the training's test, played again
-    assert replay.out_dir == own and json.loads((own / "metrics.json").read_text())["episodes"] == 3
+        assert json.loads((result.out_dir / "metrics.json").read_text())["episodes"] == int(argv[0][9:])
+    assert {name: (own / name).read_text() for name in written} == written
 
 
 def test_a_config_key_the_schema_lacks_is_refused(tiny_run):

@@ -23,11 +23,11 @@ Output: ``eval/<split>/episodes.csv`` (one row per episode, ``metrics.CSV_COLUMN
 ``env_steps_per_s``) and ``eval/<split>/info.json`` (source, checkpoint, overrides), under the run dir,
 or under ``out`` (default ``outputs/eval/<name>`` for the other sources). An ``out`` folder also gets the
 resolved ``config.yaml``, so that ``ebcadrl.report`` treats it as a run. In a run dir, ``eval/test`` is
-the training's own test: an evaluation writes there only when it replays exactly that test (split test,
-``trainer.test_episodes`` episodes, the checkpoint the training tested, no config overrides), and
-otherwise to ``eval/<split>-<what differs>``, e.g. ``eval/test-episodes=2`` or
-``eval/val-episodes=2,entities.child.count=_2,2_`` (for ``split=val`` the reference is
-``trainer.val_episodes``). ``batch`` and ``device`` name no folder: the scenes and the policy are the same.
+the training's own test (its ``metrics.json``, ``episodes.csv`` and ``info.json``, which a resumed
+finished run reads) and an evaluation never writes there: it writes to ``eval/<split>-episodes=<N>``,
+plus ``checkpoint=<choice>`` when one was named and the config overrides, e.g.
+``eval/test-episodes=1000`` or ``eval/val-episodes=2,entities.child.count=_2,2_``. ``batch`` and
+``device`` name no folder: the scenes and the policy are the same.
 """
 
 from __future__ import annotations
@@ -460,32 +460,20 @@ def write_results(result: EvalResult, out_dir: Path, info: Mapping[str, Any]) ->
     return out_dir
 
 
-def tested_weights(run_dir: Path, cfg: Config) -> Path:
-    """The checkpoint a run's own test played (``trainer.test_checkpoint``; ``last.pt`` if no best)."""
-    best, last = run_dir / "checkpoints" / "best.pt", run_dir / "checkpoints" / "last.pt"
-    return best if cfg.trainer.test_checkpoint == "best" and best.is_file() else last
-
-
-def run_eval_tag(source: PolicySource, split: str, episodes: int, overrides: Sequence[str]) -> str:
-    """The ``eval/`` folder name of an evaluation of a run: ``split``, plus whatever makes it differ
-    from the training's own evaluation of that split (module docstring)."""
-    assert source.run_dir is not None and source.weights is not None
-    t = source.cfg.trainer
-    parts = []
-    if episodes != (t.test_episodes if split == "test" else t.val_episodes):
-        parts.append(f"episodes={episodes}")
-    if source.weights.resolve() != tested_weights(source.run_dir, source.cfg).resolve():
-        parts.append(f"checkpoint={source.weights.stem}")
-    parts += overrides
-    return short_dirname(f"{split}-{overrides_slug(parts)}") if parts else split
+def run_eval_tag(split: str, episodes: int, checkpoint: str | None, overrides: Sequence[str]) -> str:
+    """The ``eval/`` folder name of an evaluation in a run dir: never ``eval/test``, the training's own
+    test, but the split, the episodes, a named checkpoint and the overrides (module docstring)."""
+    parts = [f"episodes={episodes}", *([f"checkpoint={Path(checkpoint).stem}"] if checkpoint else []),
+             *overrides]
+    return short_dirname(f"{split}-{overrides_slug(parts)}")
 
 
 def output_dir(source: PolicySource, split: str, overrides: Sequence[str], out: str | None,
-               episodes: int) -> Path:
+               episodes: int, checkpoint: str | None = None) -> Path:
     """Where results go (see the module docstring); writes ``config.yaml`` for non-run sources."""
     if source.kind == "run" and out is None:
         assert source.run_dir is not None
-        return source.run_dir / "eval" / run_eval_tag(source, split, episodes, overrides)
+        return source.run_dir / "eval" / run_eval_tag(split, episodes, checkpoint, overrides)
     tag = f"{split}-{overrides_slug(overrides)}" if overrides and source.kind == "run" else split
     base = Path(out) if out is not None else Path("outputs") / "eval" / (
         source.name + (f"-{overrides_slug(overrides)}" if overrides else ""))
@@ -544,7 +532,7 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
     precisions = resolve_precisions(cfg, device)
     result = evaluate_source(source, split=split, episodes=episodes, batch=batch, device=device,
                              progress=parse_bool("progress", options["progress"]))
-    out_dir = output_dir(source, split, overrides, options["out"], episodes)
+    out_dir = output_dir(source, split, overrides, options["out"], episodes, options["checkpoint"])
     info = {"source": source.kind, "name": source.name, "method": cfg.method, "weights": source.weights,
             "run": source.run_dir, "training_episode": source.episode, "split": split, "episodes": episodes,
             "batch": batch, "device": str(device), "cpu": cpu_model(), "precision": precisions["policy.precision"],
