@@ -222,3 +222,34 @@ def test_cli_typos_fail_with_one_line(tmp_path):
         assert proc.stderr.strip().splitlines()[-1].startswith("ebcadrl.train: invalid configuration:")
         assert not (tmp_path / "x" / "config.yaml").exists()
 
+
+
+# ------------------------------------------------------------------------------------- clean failures
+def test_a_damaged_last_checkpoint_fails_with_the_file_and_what_to_do(tmp_path):
+    """An empty or truncated last.pt stops resume=true with the file named and the way out; a stale
+    temporary file of a killed atomic write is removed on start."""
+    from ebcadrl.training.checkpoint import CheckpointError
+
+    run(to_objects(compose_dcfg(*TINY)), tmp_path)
+    last = tmp_path / "checkpoints" / "last.pt"
+    stale = tmp_path / "checkpoints" / ".last.pt.k1ll3d.tmp"
+    stale.write_bytes(b"partial")
+    last.write_bytes(last.read_bytes()[: last.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match=r"cannot read .*last\.pt .*truncated.*overwrite=true"):
+        run(to_objects(compose_dcfg(*TINY, "resume=true")), tmp_path)
+    assert not stale.exists()
+    last.write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"last\.pt \(0 bytes\)"):
+        run(to_objects(compose_dcfg(*TINY, "resume=true")), tmp_path)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error where CUDA is missing")
+def test_cuda_without_cuda_is_refused_before_the_run_dir_is_touched(tmp_path):
+    proc = train_cli(*TINY, "trainer.device=cuda", f"hydra.run.dir={tmp_path / 'run'}")
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "trainer.device='cuda' but CUDA is not available" in proc.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "run" / "config.yaml").exists()
+    from ebcadrl.training.builders import resolve_device
+
+    with pytest.raises(ValueError, match="trainer.device must be auto, cpu, cuda or cuda:N"):
+        resolve_device("gpu")

@@ -19,7 +19,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from ebcadrl.config import Config, check_presets, register_configs, to_objects, validate_config
-from ebcadrl.training.builders import build_trainer, configure_torch
+from ebcadrl.training.builders import build_trainer, configure_torch, resolve_device
+from ebcadrl.training.checkpoint import CheckpointError
 from ebcadrl.training.loggers import close_logger
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
 from ebcadrl.training.sweeps import record_failure
@@ -58,6 +59,7 @@ def start(dcfg: DictConfig, run_dir: Path, overrides: list[str]) -> Config:
         check_presets(overrides, CONF_DIR)
         cfg = to_objects(dcfg)
         validate_config(cfg)
+        resolve_device(cfg.trainer.device)  # here, not in validate_config: evaluation may run elsewhere
     except ValueError as err:
         raise JobRefused(f"invalid configuration: {err}") from None
     try:
@@ -75,7 +77,7 @@ def train_job(dcfg: DictConfig, hc: DictConfig) -> float:
     cfg = start(dcfg, run_dir, list(hc.overrides.task))
     try:
         _, best_val_ws = run(cfg, run_dir, sweep_group=Path(hc.sweep.dir).name if multirun else None)
-    except TrainingDiverged as err:
+    except (TrainingDiverged, CheckpointError) as err:
         raise JobRefused(str(err)) from None
     return float(best_val_ws)
 

@@ -36,9 +36,18 @@ def resolve_device(name: str) -> torch.device:
     """``trainer.device``: ``auto`` picks CUDA when present, else the named device."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}")
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"trainer.device={name!r} but CUDA is not available")
+        raise ValueError(f"trainer.device={name!r} but CUDA is not available here: use trainer.device=auto "
+                         "or cpu")
+    count = torch.cuda.device_count() if device.type == "cuda" else 0
+    if device.type == "cuda" and device.index is not None and device.index >= count:
+        raise ValueError(f"trainer.device={name!r} but this machine has {count} CUDA devices")
     return device
 
 

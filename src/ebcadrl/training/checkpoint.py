@@ -47,12 +47,35 @@ def write_text_atomic(text: str, path: str | Path) -> Path:
     return _replace_atomically(path, lambda f: f.write(text.encode()))
 
 
+class CheckpointError(RuntimeError):
+    """A checkpoint file that cannot be read: corrupt, empty or truncated."""
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Load a checkpoint written by ``save_atomic`` with ``weights_only=True`` (tensors and plain data)."""
+    """Load a checkpoint written by ``save_atomic`` with ``weights_only=True`` (tensors and plain data);
+    ``CheckpointError`` naming the file when it cannot be read."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    return torch.load(path, map_location=map_location, weights_only=True)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as err:  # torch raises RuntimeError, EOFError, UnpicklingError … for a damaged file
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(f"cannot read {path} ({path.stat().st_size} bytes): it is corrupt, empty or "
+                              f"truncated ({reason})") from err
+
+
+TEMPORARY_GLOB = ".*.tmp"  # what _replace_atomically names its temporary files
+
+
+def remove_stale_temporaries(*folders: Path) -> list[Path]:
+    """Delete the temporary files a killed ``_replace_atomically`` left in ``folders``; returns them."""
+    removed = []
+    for folder in folders:
+        for path in Path(folder).glob(TEMPORARY_GLOB) if Path(folder).is_dir() else ():
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
 
 
 def rng_state() -> dict[str, Any]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import time
 import warnings
@@ -33,7 +34,9 @@ from ebcadrl.objectives.v_learning import VLearningLoss
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.checkpoint import (
+    CheckpointError,
     load_checkpoint,
+    remove_stale_temporaries,
     rng_state,
     save_atomic,
     set_rng_state,
@@ -46,6 +49,7 @@ from ebcadrl.training.loggers import log_scalars
 from ebcadrl.training.pending import PendingEpisodes
 from ebcadrl.training.portable import pack_checkpoint, unpack_checkpoint
 
+log = logging.getLogger(__name__)
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
 
 
@@ -514,11 +518,14 @@ class Trainer:
 
     def run(self) -> dict[str, float]:
         """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
+        # a run killed inside an atomic write leaves its temporary file behind
+        for path in remove_stale_temporaries(self.run_dir, self.ckpt_dir, self.test_metrics_path.parent):
+            log.info("removed %s, left by a killed write", path)
         if self.cfg.resume:
             # last.pt is exact; portable.pt (a run moved from another machine) rounds the replay
             checkpoint = next((p for p in (self.last_path, self.portable_path) if p.is_file()), None)
             if checkpoint is not None:
-                self.load(checkpoint)
+                self._resume_from(checkpoint)
             elif (summary := self._finished_test()) is not None:
                 return summary  # a finished run kept without its checkpoints (weights and test only)
             else:  # killed before its first checkpoint: it starts over, and so do its metrics
@@ -537,6 +544,16 @@ class Trainer:
             if summary.get("episodes") == self.cfg.trainer.test_episodes:
                 return summary
         return self.test()
+
+    def _resume_from(self, path: Path) -> None:
+        """``load(path)``; a damaged file fails with what to do instead."""
+        try:
+            self.load(path)
+        except CheckpointError as err:
+            portable = path == self.last_path and self.portable_path.is_file()
+            other = (f"move it aside to resume from {self.portable_path.name}" if portable
+                     else "there is no other checkpoint")
+            raise CheckpointError(f"resume=true: {err}; {other}, or start over with overwrite=true") from None
 
     def _finished_test(self) -> dict[str, float] | None:
         """The test summary of a run that trained all ``algo.episodes`` and tested as configured
