@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase, ParallelEnv
 from torchrl.modules import EGreedyModule
 
 from ebcadrl.allocator import tune_allocator
-from ebcadrl.config import Config, validate_config
+from ebcadrl.config import DEMO_SEED_OFFSET, Config, validate_config
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork, frozen_kernel
 from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
@@ -36,9 +36,18 @@ def resolve_device(name: str) -> torch.device:
     """``trainer.device``: ``auto`` picks CUDA when present, else the named device."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}")
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"trainer.device={name!r} but CUDA is not available")
+        raise ValueError(f"trainer.device={name!r} but CUDA is not available here: use trainer.device=auto "
+                         "or cpu")
+    count = torch.cuda.device_count() if device.type == "cuda" else 0
+    if device.type == "cuda" and device.index is not None and device.index >= count:
+        raise ValueError(f"trainer.device={name!r} but this machine has {count} CUDA devices")
     return device
 
 
@@ -190,7 +199,7 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
         num_envs=cfg.env.num_envs,
         device=device,
         action_mode="velocity",
-        seed=cfg.seed + 1_000_003,
+        seed=cfg.seed + DEMO_SEED_OFFSET,
     )
     value_network = make_value_network(cfg, device)
     # policy.compile: where the AMX kernel runs, act, validate and test through a frozen snapshot of

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import time
 import warnings
@@ -33,7 +34,9 @@ from ebcadrl.objectives.v_learning import VLearningLoss
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.checkpoint import (
+    CheckpointError,
     load_checkpoint,
+    remove_stale_temporaries,
     rng_state,
     save_atomic,
     set_rng_state,
@@ -46,6 +49,7 @@ from ebcadrl.training.loggers import log_scalars
 from ebcadrl.training.pending import PendingEpisodes
 from ebcadrl.training.portable import pack_checkpoint, unpack_checkpoint
 
+log = logging.getLogger(__name__)
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
 
 
@@ -62,6 +66,10 @@ class Counters:
     next_validation: int = 0
     next_checkpoint: int = 0
     wall_s: float = 0.0  # seconds of this run's wall time so far, over all its sessions (resumes)
+
+
+class TrainingDiverged(RuntimeError):
+    """A non-finite loss or non-finite weights: the run stops before it writes a checkpoint of them."""
 
 
 def epsilon_at(episode: int, start: float, end: float, decay_episodes: int) -> float:
@@ -113,6 +121,10 @@ class Trainer:
         self._clock = time.perf_counter()  # wall time is added to counters.wall_s from here
         self.ws_weights = asdict(cfg.trainer.ws)
         self._pending_rng: dict | None = None
+        # the sum of the RL losses since the last check: non-finite once any of them was (the check
+        # reads it once per round of updates, not once per update)
+        self._loss_sum = torch.zeros((), device=device)
+        self._saved_episode: int | None = None  # the episode of the last checkpoint written or loaded
         # algo.lmbda > 0: transitions wait here for their episode's end (its λ-return labels)
         self.pending: PendingEpisodes | None = None
         if cfg.algo.lmbda > 0:
@@ -157,7 +169,9 @@ class Trainer:
 
     def save(self) -> None:
         """Write ``checkpoints/last.pt`` atomically: model, target, optimizer, replay, counters, RNG
-        and the training envs' simulator state."""
+        and the training envs' simulator state. Non-finite weights are never saved: the run stops
+        (``TrainingDiverged``) and keeps its last finite checkpoint."""
+        self._check_weights()
         self._tick_wall()
         state: dict[str, Any] = {
             "method": self.cfg.method,
@@ -178,6 +192,37 @@ class Trainer:
         save_atomic(state, self.last_path)
         if self.cfg.trainer.portable_checkpoint:
             save_atomic(pack_checkpoint(state), self.portable_path)
+        self._saved_episode = self.counters.episodes
+
+    # ------------------------------------------------------------ divergence
+    def _diverged(self, what: str, keys: str) -> TrainingDiverged:
+        """The error that stops a diverged run: where, what, the likely keys, the checkpoint kept."""
+        c = self.counters
+        kept = (f"checkpoints/last.pt keeps episode {self._saved_episode}, the last finite state"
+                if self._saved_episode is not None else "no checkpoint was written")
+        return TrainingDiverged(f"training diverged at episode {c.episodes} (update {c.updates}): {what}; "
+                                f"start a new run with a smaller {keys}; {kept}")
+
+    def _rl_keys(self) -> str:
+        a = self.cfg.algo
+        return f"algo.lr (now {a.lr}) or algo.momentum (now {a.momentum})"
+
+    def _check_loss(self) -> None:
+        """Stop on a non-finite RL loss since the last check (one host sync)."""
+        if not bool(torch.isfinite(self._loss_sum)):
+            raise self._diverged("a non-finite loss", self._rl_keys())
+        self._loss_sum.zero_()
+
+    def _check_weights(self) -> None:
+        """Stop on non-finite weights (before they are saved, validated or tested)."""
+        finite = torch.stack([torch.isfinite(p).all() for p in self.value_network.parameters()]).all()
+        if not bool(finite):
+            keys = self._rl_keys() if self.counters.il_done else self._il_keys()
+            raise self._diverged("non-finite weights", keys)
+
+    def _il_keys(self) -> str:
+        a = self.cfg.algo
+        return f"algo.il_lr (now {a.il_lr}) or algo.momentum (now {a.momentum}) (the imitation fit)"
 
     def load(self, path: Path) -> None:
         """Restore everything ``save`` wrote, from ``last.pt`` or ``portable.pt`` (call before the
@@ -195,6 +240,7 @@ class Trainer:
             group["fused"] = flag  # this run's kernel choice (algo.compile), not the checkpoint's
         self.replay.load_state_dict(state["replay"])
         self.counters = Counters(**state["counters"])
+        self._saved_episode = self.counters.episodes
         self._clock = time.perf_counter()
         self.target_updater.counter = int(state.get("target_counter", 0))
         if self.pending is not None and "pending" in state:
@@ -243,6 +289,9 @@ class Trainer:
             progress=self.cfg.trainer.progress,
             precision=a.precision,
         )
+        if not all(math.isfinite(x) for x in losses):
+            raise self._diverged("a non-finite loss in the imitation fit", self._il_keys())
+        self._check_weights()
         self._store(data[-a.replay_capacity :])
         self._sync_target()
         self._save_weights(self.ckpt_dir / "imitation.pt", episode=0)  # the start RL is compared with
@@ -271,6 +320,7 @@ class Trainer:
 
     def validate(self) -> dict[str, float]:
         """Greedy evaluation on the fixed validation scenes; keeps the best model by WS."""
+        self._check_weights()
         t = self.cfg.trainer
         _, summary = evaluate_policy(
             self.val_env,
@@ -384,6 +434,7 @@ class Trainer:
                 for _ in range(updates):
                     self._update()
                 if updates:
+                    self._check_loss()
                     self._current_lookahead()  # acting sees the new weights
                 session_updates += updates
                 c.episodes += len(records)
@@ -462,17 +513,24 @@ class Trainer:
         loss.backward()
         self.optimizer.step()
         self.target_updater.step()
+        self._loss_sum += loss.detach()  # no host sync here: _check_loss reads it after the round
         self.counters.updates += 1
 
     def run(self) -> dict[str, float]:
         """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
+        # a run killed inside an atomic write leaves its temporary file behind
+        for path in remove_stale_temporaries(self.run_dir, self.ckpt_dir, self.test_metrics_path.parent):
+            log.info("removed %s, left by a killed write", path)
         if self.cfg.resume:
             # last.pt is exact; portable.pt (a run moved from another machine) rounds the replay
             checkpoint = next((p for p in (self.last_path, self.portable_path) if p.is_file()), None)
             if checkpoint is not None:
-                self.load(checkpoint)
+                self._resume_from(checkpoint)
             elif (summary := self._finished_test()) is not None:
                 return summary  # a finished run kept without its checkpoints (weights and test only)
+            else:  # killed before its first checkpoint: it starts over, and so do its metrics
+                for name in ("train.csv", "val.csv"):
+                    self._truncate_csv(self.run_dir / "metrics" / name, -1)
         if not self.counters.il_done:  # the first checkpoint is written right after imitation
             self.imitation()
             self.validate()  # episode 0: the imitation start, the first point of the curves
@@ -486,6 +544,16 @@ class Trainer:
             if summary.get("episodes") == self.cfg.trainer.test_episodes:
                 return summary
         return self.test()
+
+    def _resume_from(self, path: Path) -> None:
+        """``load(path)``; a damaged file fails with what to do instead."""
+        try:
+            self.load(path)
+        except CheckpointError as err:
+            portable = path == self.last_path and self.portable_path.is_file()
+            other = (f"move it aside to resume from {self.portable_path.name}" if portable
+                     else "there is no other checkpoint")
+            raise CheckpointError(f"resume=true: {err}; {other}, or start over with overwrite=true") from None
 
     def _finished_test(self) -> dict[str, float] | None:
         """The test summary of a run that trained all ``algo.episodes`` and tested as configured
