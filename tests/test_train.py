@@ -384,7 +384,8 @@ def test_compiled_updates_give_the_eager_loss_and_gradients(tmp_path):
     moves the weights as the eager one does; a resumed run keeps its own SGD kernel."""
     from ebcadrl.training.builders import build_trainer
 
-    trainer = build_trainer(compose_cfg("+experiment=smoke", "algo.compile=true"), tmp_path)
+    cfg = compose_cfg("+experiment=smoke", "algo.compile=true", "algo.precision=float32")
+    trainer = build_trainer(cfg, tmp_path)
     assert trainer._loss_value is not trainer._loss_value_eager
     trainer.imitation()
     (eager, eager_grads), (compiled, compiled_grads) = eager_and_compiled_updates(trainer)
@@ -479,7 +480,8 @@ def test_training_acts_through_the_compiled_live_network(tmp_path):
     from ebcadrl.models.compiled import CompiledValueNetwork
     from ebcadrl.training.builders import build_trainer, make_lookahead
 
-    cfg = compose_cfg("+experiment=smoke", "policy.compile=true", "algo.episodes=4")
+    cfg = compose_cfg("+experiment=smoke", "policy.compile=true", "policy.precision=float32",
+                      "algo.episodes=4")
     trainer = build_trainer(cfg, tmp_path)
     acting = trainer.lookahead.value_network
     assert isinstance(acting, CompiledValueNetwork) and acting.network is trainer.value_network

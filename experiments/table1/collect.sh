@@ -13,6 +13,18 @@ for job in "$sweep"/*/*/; do
   dst="$here/runs/$(basename "$(dirname "$job")")/$(basename "$job")"
   rm -rf "$dst"
   if [ -f "$job/eval/test/metrics.json" ]; then
+    if [ ! -f "$job/eval/test/info.json" ]; then  # jobs trained before the trainer wrote it (66c01d3)
+      python - "$job" <<'PY'
+import json, sys, torch
+from omegaconf import OmegaConf
+job = sys.argv[1]
+cfg = OmegaConf.load(f"{job}/config.yaml")
+best = torch.load(f"{job}/checkpoints/best.pt", weights_only=True)
+info = {"checkpoint": "best", "training_episode": best["episode"], "training_episodes": cfg.algo.episodes,
+        "episodes": cfg.trainer.test_episodes}
+open(f"{job}/eval/test/info.json", "w").write(json.dumps(info, indent=2) + "\n")
+PY
+    fi
     "$here/../collect_run.sh" "$job" "$dst"
   else
     "$here/../collect_run.sh" "$job" "$dst" --portable
