@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -41,3 +42,12 @@ def amx_kernel() -> None:
     reason = amx_unavailable()
     if reason is not None:
         pytest.skip(f"the AMX kernel cannot run here: {reason}")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def wandb_local_dirs(tmp_path_factory) -> None:
+    """W&B's staging (tables, model artifacts) and cache in a temporary folder, never the home folder;
+    subprocesses inherit it through the environment."""
+    root = tmp_path_factory.mktemp("wandb")
+    for var, sub in (("WANDB_DATA_DIR", "data"), ("WANDB_CACHE_DIR", "cache"), ("WANDB_CONFIG_DIR", "config")):
+        os.environ.setdefault(var, str(root / sub))

@@ -20,6 +20,8 @@ from ebcadrl.render import (
 )
 from ebcadrl.training.builders import make_env
 from ebcadrl.training.episodes import run_episodes
+from ebcadrl.training.loggers import close_logger, log_scalars, make_logger
+from ebcadrl.wandb_offline import offline_runs
 from test_evaluate import TINY_OVERRIDES, make_tiny_run
 
 SHORT = ["env.time_limit=4.0", "reward.t_pref=2.0"]  # at most 16 steps: 17 frames
@@ -101,22 +103,23 @@ def test_cli_single_format_and_bad_arguments(tmp_path):
         main(["policy=orca", "seed=-1"])
 
 
-class WandbLogger:
-    """Stands in for TorchRL's ``WandbLogger`` (matched by class name): records ``experiment.log``."""
-
-    def __init__(self):
-        self.logged = []
-        self.experiment = self
-
-    def log(self, data, step):
-        self.logged.append((data, step))
-
-
-def test_log_episode_video(orca_episode):
+def test_log_episode_video_lands_on_its_validation_step(orca_episode, tmp_path, monkeypatch):
+    """A real offline W&B run: the video is logged at ``val/step``, even behind rows already logged
+    (W&B drops rows logged behind its global step, as the first validation video once was)."""
     frames = render_frames(orca_episode)[:3]
     log_episode_video(None, frames, step=5)  # no logger, no-op
     log_episode_video(object(), frames, step=5)  # not W&B, no-op
-    logger = WandbLogger()
-    log_episode_video(logger, frames, step=7, key="val/video")
-    (data, step), = logger.logged
-    assert step == 7 and type(data["val/video"]).__name__ == "Video"
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    logger = make_logger("wandb", tmp_path, name="video", mode="offline")
+    try:
+        log_scalars(logger, {"il/loss": 1.0}, step=1)
+        log_scalars(logger, {"il/loss": 0.5}, step=2)  # W&B's global step is now 2
+        log_episode_video(logger, frames, step=0)
+        log_episode_video(logger, frames, step=7, key="val/other")
+    finally:
+        close_logger(logger)
+    (run,) = offline_runs(tmp_path)
+    assert [row["val/step"] for row in run.rows_with("val/video")] == [0]
+    assert run.rows_with("val/video")[0]["val/video"]["_type"] == "video-file"
+    assert [row["val/step"] for row in run.rows_with("val/other")] == [7]
+    assert run.metrics["val/video"]["step_metric"] == "val/step"

@@ -14,7 +14,8 @@ from omegaconf import OmegaConf
 
 from ebcadrl.config import MAX_DIRNAME, short_dirname
 from ebcadrl.train import CONF_DIR
-from test_train import REPO, read_wandb_records
+from ebcadrl.wandb_offline import read_wandb_records
+from test_train import REPO
 
 TINY = [
     "+experiment=smoke", "logger=wandb", "algo.il_episodes=4", "algo.il_epochs=1", "algo.episodes=4",
@@ -62,7 +63,7 @@ def test_two_by_two_sweep(launcher, tmp_path):
         assert (run / "eval" / "test" / "metrics.json").is_file()
     ids_groups = [wandb_run_groups(run) for run in runs]
     assert len({run_id for run_id, _ in ids_groups}) == 4  # each job finished its own run
-    assert {group for _, group in ids_groups} == {sweep.name}
+    assert {group for _, group in ids_groups} == {f"eb_cadrl-{sweep.name}"}  # <method>-<sweep>
 
     out = tmp_path / "report"
     proc = subprocess.run([sys.executable, "-m", "ebcadrl.report", str(sweep), "--out", str(out)],

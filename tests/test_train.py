@@ -7,7 +7,6 @@ import json
 import math
 import os
 import signal
-import struct
 import subprocess
 import sys
 import time
@@ -23,6 +22,7 @@ from omegaconf.errors import ConfigKeyError, ValidationError
 from ebcadrl.config import register_configs, to_objects, validate_config
 from ebcadrl.evaluate import main as evaluate_main
 from ebcadrl.train import CONF_DIR, run
+from ebcadrl.wandb_offline import read_wandb_records
 
 REPO = Path(__file__).resolve().parents[1]
 METHODS = ["eb_cadrl", "eb_cadrl_no_type", "sarl", "sarl_gp", "cadrl", "lstm_rl"]
@@ -320,31 +320,6 @@ def test_wandb_offline_run_holds_val_and_test_history(tmp_path):
     finish(cli("+experiment=smoke", "logger=wandb", "logger.mode=offline", *FAST, "resume=true",
                f"hydra.run.dir={tmp_path}"), timeout=300)
     assert {p.name.rsplit("-", 1)[-1] for p in (tmp_path / "wandb").glob("offline-run-*")} == {run_id}
-
-
-def read_wandb_records(path: Path):
-    """The protobuf records of an offline ``.wandb`` file (W&B's LevelDB-style log: a 7-byte file
-    header, 32 KiB blocks of chunks each with a 7-byte header crc32/length/type; FULL = 1,
-    FIRST = 2, MIDDLE = 3, LAST = 4)."""
-    from wandb.proto import wandb_internal_pb2
-
-    data = path.read_bytes()
-    assert data[:4] == b":W&B"
-    block, pos, pending = 32768, 7, b""
-    while pos + 7 <= len(data):
-        if block - pos % block < 7:  # too little room left in this block for a chunk header
-            pos += block - pos % block
-            continue
-        length, kind = struct.unpack("<HB", data[pos + 4 : pos + 7])
-        if length == 0 and kind == 0:
-            break
-        pending += data[pos + 7 : pos + 7 + length]
-        pos += 7 + length
-        if kind in (1, 4):
-            record = wandb_internal_pb2.Record()
-            record.ParseFromString(pending)
-            pending = b""
-            yield record
 
 
 def eager_and_compiled_updates(trainer) -> list[tuple[torch.Tensor, list[torch.Tensor]]]:

@@ -4,3 +4,4 @@ project: ebcadrl
 group: null
 name: null
 video: false
+log_model: true

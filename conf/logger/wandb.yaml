@@ -4,3 +4,4 @@ project: ebcadrl
 group: null
 name: null
 video: true
+log_model: true

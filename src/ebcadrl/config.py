@@ -108,6 +108,7 @@ class LoggerConfig:
     group: str | None = None
     name: str | None = None
     video: bool = True
+    log_model: bool = True  # W&B: the best checkpoint as a model artifact (false for big sweeps)
 
 
 @dataclass

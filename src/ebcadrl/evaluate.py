@@ -14,7 +14,8 @@ Arguments are ``key=value`` pairs, Hydra style. Exactly one policy source:
 
 Options: ``split=val|test`` (default test), ``episodes=N`` (default 500 val / 1000 test), ``batch=B``
 (envs stepped together; default ``min(trainer.eval_num_envs, N)``), ``device=auto|cpu|cuda[:k]``,
-``out=<dir>``, ``name=<label>``, ``log=true|false`` (log ``<split>/…`` to the run's logger),
+``out=<dir>``, ``name=<label>``, ``log=true|false`` (log ``<split>/…`` and the episodes to the run's
+logger: a run's own W&B run, re-attached by its id; a new ``evaluate`` W&B run for other sources),
 ``progress=true|false``. Every other argument is a Hydra override of the config, e.g.
 ``entities.child.count=[3,3]``, ``env=circle_crossing``, ``+experiment=sarl_gp``.
 
@@ -68,7 +69,9 @@ from ebcadrl.training.builders import (
 )
 from ebcadrl.training.checkpoint import load_checkpoint
 from ebcadrl.training.evaluation import evaluate_policy
-from ebcadrl.training.loggers import close_logger, log_scalars, make_logger
+from ebcadrl.training.loggers import close_logger, log_scalars, make_logger, read_run_id
+from ebcadrl.training.wandb_run import TABLE_SUFFIX, log_csv_table, run_identity
+from ebcadrl.wandb_offline import read_offline_run
 
 CONF_DIR = Path(TRAIN_CONF_DIR)
 SOURCE_KEYS = ("run", "checkpoint", "release", "policy")
@@ -460,25 +463,55 @@ def output_dir(source: PolicySource, split: str, overrides: Sequence[str], out: 
     return base / "eval" / tag
 
 
-def _logger_run_id(run_dir: Path | None) -> str | None:
-    """The W&B run id a run's ``checkpoints/last.pt`` records (to log into the same W&B run)."""
-    last = run_dir / "checkpoints" / "last.pt" if run_dir is not None else None
-    if last is None or not last.is_file():
+def _training_run(run_dir: Path | None) -> dict[str, Any] | None:
+    """The W&B run a training run dir logged to (``wandb_run_id.txt``, written by the trainer):
+    ``{"id", "group", "name"}``, group and name from its offline file when there is one (an online
+    run's are on the server already); ``None`` when the run never logged to W&B."""
+    run_id = read_run_id(run_dir) if run_dir is not None else None
+    if run_id is None:
         return None
-    return load_checkpoint(last).get("logger_id")
+    found: dict[str, Any] = {"id": run_id, "group": None, "name": None}
+    for path in sorted(Path(run_dir, "wandb").glob(f"offline-run-*-{run_id}")):
+        offline = read_offline_run(path)
+        found.update(group=offline.group or None, name=offline.name or None)
+        break
+    return found
 
 
-def log_results(source: PolicySource, split: str, summary: Mapping[str, float], log_dir: Path) -> None:
-    """``<split>/<metric>`` scalars to the source's logger (re-attached to the run's W&B run when known),
-    at the checkpoint's training episode."""
+def log_key_prefix(out_dir: Path) -> str:
+    """The W&B key prefix of an evaluation written to ``out_dir``: its folder name (``test``, or
+    ``test-<overrides>`` for another scenario, so that the run's own test keys are never overwritten),
+    with characters W&B keys do not take replaced by ``_``."""
+    return re.sub(r"[^\w-]+", "_", out_dir.name).strip("_")
+
+
+def log_results(source: PolicySource, result: EvalResult, log_dir: Path) -> None:
+    """``<prefix>/<metric>`` scalars and ``<prefix>/episode_table`` to the source's logger, at the
+    checkpoint's training episode (``<prefix>/step``); ``prefix`` is ``log_key_prefix(result.out_dir)``.
+
+    A training run that logged to W&B gets them in that same W&B run (the evaluation of that run);
+    other sources get a new run of ``job_type`` ``evaluate``."""
     cfg = source.cfg
-    logger = make_logger(
-        cfg.logger.backend, log_dir, name=cfg.logger.name or f"{cfg.method}-{log_dir.name}",
-        mode=cfg.logger.mode, project=cfg.logger.project, group=cfg.logger.group, config=asdict(cfg),
-        run_id=_logger_run_id(source.run_dir),
-    )
+    assert result.out_dir is not None, "write_results first"
+    prefix = log_key_prefix(result.out_dir)
+    training = _training_run(source.run_dir) if cfg.logger.backend == "wandb" else None
+    name = cfg.logger.name or f"{cfg.method}-{log_dir.name}"  # the trainer's default, for a run dir
+    if training is not None:
+        logger = make_logger(
+            cfg.logger.backend, log_dir, name=training["name"] or name, mode=cfg.logger.mode,
+            project=cfg.logger.project, group=training["group"], run_id=training["id"],
+        )
+    else:
+        identity = run_identity(cfg.method, job_type="evaluate", group=cfg.logger.group)
+        logger = make_logger(
+            cfg.logger.backend, log_dir, name=name,
+            mode=cfg.logger.mode, project=cfg.logger.project, group=identity.group, config=asdict(cfg),
+            job_type=identity.job_type, tags=identity.tags,
+        )
+    step = source.episode or 0
     try:
-        log_scalars(logger, {f"{split}/{k}": v for k, v in summary.items()}, step=source.episode or 0)
+        log_scalars(logger, {f"{prefix}/{k}": v for k, v in result.summary.items()}, step=step)
+        log_csv_table(logger, f"{prefix}/{TABLE_SUFFIX}", result.out_dir / "episodes.csv", step=step)
     finally:
         close_logger(logger)
 
@@ -523,7 +556,7 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
           f"{f'; value network {result.acting}' if result.acting else ''})")
     print(f"  wrote {out_dir}/episodes.csv, metrics.json")
     if parse_bool("log", options["log"]):
-        log_results(source, split, s, source.run_dir or out_dir.parent.parent)
+        log_results(source, result, source.run_dir or out_dir.parent.parent)
     return result
 
 

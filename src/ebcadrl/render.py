@@ -33,6 +33,7 @@ from ebcadrl.report import method_label
 from ebcadrl.sim.entities import TYPE_NAMES, EntityType
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.sim.reward import Outcome
+from ebcadrl.training.wandb_run import VIDEO_KEY, log_media
 
 # Per type: colour, centre marker, legend name.
 TYPE_STYLE = {
@@ -309,9 +310,10 @@ def write_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Pat
     return path
 
 
-def log_episode_video(logger, frames: Sequence[np.ndarray], step: int, *, key: str = "val/episode",
+def log_episode_video(logger, frames: Sequence[np.ndarray], step: int, *, key: str = VIDEO_KEY,
                       fps: float = 4.0) -> None:
-    """Log ``frames`` (``[H, W, 3]`` uint8) as a W&B video at ``step``; nothing for other loggers.
+    """Log ``frames`` (``[H, W, 3]`` uint8) as a W&B video at ``<phase>/step = step`` (the phase of
+    ``key``: ``val/step``, RL episodes); nothing for other loggers.
 
     The MP4 is encoded here (imageio-ffmpeg), so W&B needs no moviepy."""
     if logger is None or type(logger).__name__ != "WandbLogger" or not frames:
@@ -325,7 +327,7 @@ def log_episode_video(logger, frames: Sequence[np.ndarray], step: int, *, key: s
         data = io.BytesIO(Path(tmp).read_bytes())
     finally:
         os.unlink(tmp)
-    logger.experiment.log({key: wandb.Video(data, format="mp4", fps=int(round(fps)))}, step=step)
+    log_media(logger, key, wandb.Video(data, format="mp4", fps=int(round(fps))), step)
 
 
 # ------------------------------------------------------------------------------------------------- CLI

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from ebcadrl.config import Config, register_configs, to_objects, validate_config
 from ebcadrl.training.builders import build_trainer, configure_torch
 from ebcadrl.training.loggers import close_logger
+from ebcadrl.training.wandb_run import hydra_metadata
 
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 log = logging.getLogger(__name__)
@@ -25,12 +26,14 @@ log = logging.getLogger(__name__)
 register_configs()
 
 
-def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> tuple[dict[str, float], float]:
-    """Train one job into ``run_dir``; returns (the test metrics, the best validation WS).
+def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
+        hydra: dict | None = None) -> tuple[dict[str, float], float]:
+    """Train one job into ``run_dir``; returns (the test metrics, the best validation WS). ``hydra``:
+    the job's overrides and config-group choices (``wandb_run.hydra_metadata``), for the W&B run.
 
     The best validation WS is NaN when the job never validated (``trainer.val_episodes=0``)."""
     configure_torch(cfg)
-    trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group)
+    trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group, hydra=hydra)
     try:
         summary = trainer.run()
     finally:
@@ -54,7 +57,8 @@ def main(dcfg: DictConfig) -> float:
     except ValueError as err:
         raise SystemExit(f"ebcadrl.train: invalid configuration: {err}") from None
     OmegaConf.save(dcfg, run_dir / "config.yaml", resolve=True)
-    _, best_val_ws = run(cfg, run_dir, sweep_group=sweep_group)
+    hydra_meta = hydra_metadata(hc.overrides.task, hc.runtime.choices)
+    _, best_val_ws = run(cfg, run_dir, sweep_group=sweep_group, hydra=hydra_meta)
     return float(best_val_ws)
 
 

@@ -28,6 +28,7 @@ from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.checkpoint import write_text_atomic
 from ebcadrl.training.loggers import make_logger, read_run_id, write_run_id
 from ebcadrl.training.trainer import Trainer
+from ebcadrl.training.wandb_run import run_identity
 
 log = logging.getLogger(__name__)
 
@@ -174,8 +175,10 @@ def _acting_kind(acting: nn.Module) -> str:
     return "eager, autocast in policy.precision"
 
 
-def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> Trainer:
-    """Every component of a training job, top to bottom."""
+def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
+                  hydra: dict | None = None) -> Trainer:
+    """Every component of a training job, top to bottom. ``sweep_group``: the sweep's name (a multirun
+    job); ``hydra``: the job's overrides and choices (``wandb_run.hydra_metadata``), for the W&B run."""
     a, t = cfg.algo, cfg.trainer
     validate_config(cfg)
     device = resolve_device(t.device)
@@ -214,15 +217,20 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None)
     # instead of a few ops per tensor (about 0.6 ms of a 15-ms bfloat16 update). The same step; only
     # its last float bit may differ from the per-tensor loop, as the compiled loss's may from eager.
     optimizer = torch.optim.SGD(loss.parameters(), lr=a.lr, momentum=a.momentum, fused=a.compile)
+    identity = run_identity(cfg.method, job_type="train", hydra=hydra, sweep=sweep_group,
+                            group=cfg.logger.group)
     logger = make_logger(
         cfg.logger.backend,
         run_dir,
         name=cfg.logger.name or f"{cfg.method}-{run_dir.name}",
         mode=cfg.logger.mode,
         project=cfg.logger.project,
-        group=cfg.logger.group or sweep_group,
-        config={**asdict(cfg), "runtime": runtime},
+        group=identity.group,
+        config={**asdict(cfg), "runtime": runtime, "hydra": identity.hydra},
         run_id=read_run_id(run_dir) if cfg.resume else None,
+        job_type=identity.job_type,
+        tags=identity.tags,
+        notes=identity.notes,
     )
     write_run_id(run_dir, logger)
     return Trainer(

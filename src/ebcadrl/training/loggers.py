@@ -8,6 +8,8 @@ from typing import Any
 
 from torchrl.record.loggers import Logger, get_logger
 
+from ebcadrl.training.wandb_run import declare_metrics, is_wandb
+
 BACKENDS = ("wandb", "csv", "tensorboard", "none")
 WANDB_MODES = ("offline", "online", "disabled")
 
@@ -22,12 +24,16 @@ def make_logger(
     group: str | None = None,
     config: dict[str, Any] | None = None,
     run_id: str | None = None,
+    job_type: str | None = None,
+    tags: list[str] | None = None,
+    notes: str | None = None,
 ) -> Logger | None:
     """A TorchRL logger writing under ``run_dir`` (``logger.backend``, ``logger.mode`` …).
 
     W&B: ``mode=offline`` keeps everything in ``run_dir/wandb`` (upload later with ``wandb sync``),
-    ``online`` streams, ``disabled`` writes nothing. ``run_id`` re-attaches a resumed run to its W&B run.
-    Returns ``None`` for ``none``.
+    ``online`` streams, ``disabled`` writes nothing. ``run_id`` re-attaches a resumed run (or an
+    evaluation of it) to its W&B run; ``job_type``, ``tags``, ``notes`` and ``group`` identify a new one
+    (``wandb_run.run_identity``). Returns ``None`` for ``none``.
     """
     if backend not in BACKENDS:
         raise ValueError(f"logger.backend must be one of {BACKENDS}, got {backend!r}")
@@ -46,6 +52,9 @@ def make_logger(
             "mode": mode,
             "log_env_packages": False,
         }
+        for key, value in (("job_type", job_type), ("tags", tags), ("notes", notes)):
+            if value:
+                kwargs[key] = value
         if run_id is not None:
             kwargs["id"] = run_id
         return get_logger("wandb", logger_name=str(run_dir), experiment_name=name, wandb_kwargs=kwargs)
@@ -56,17 +65,19 @@ def make_logger(
 
 
 def log_scalars(logger: Logger | None, values: dict[str, float], step: int) -> None:
-    """Log a flat dict of numbers at ``step`` in one call (one W&B history row); skips non-numbers."""
+    """Log a flat dict of numbers at ``step`` in one call (one W&B history row, each key against its
+    ``<phase>/step``, see ``wandb_run``); skips non-numbers."""
     if logger is None:
         return
     numbers = {k: float(v) for k, v in values.items() if isinstance(v, (int, float))}
     if numbers:
+        declare_metrics(logger, list(numbers))
         logger.log_metrics(numbers, step=step)
 
 
 def logger_run_id(logger: Logger | None) -> str | None:
     """The W&B run id (to resume into the same run), else ``None``."""
-    if logger is None or type(logger).__name__ != "WandbLogger":
+    if not is_wandb(logger):
         return None
     return getattr(logger.experiment, "id", None)
 
@@ -75,7 +86,7 @@ def close_logger(logger: Logger | None) -> None:
     """Finish the run: a Hydra multirun shares one process, and an unfinished W&B run would be reused."""
     if logger is None:
         return
-    if type(logger).__name__ == "WandbLogger":
+    if is_wandb(logger):
         logger.experiment.finish()
 
 

@@ -45,6 +45,14 @@ from ebcadrl.training.inductor_passes import UnfuseAddmm
 from ebcadrl.training.loggers import log_scalars
 from ebcadrl.training.pending import PendingEpisodes
 from ebcadrl.training.portable import pack_checkpoint, unpack_checkpoint
+from ebcadrl.training.wandb_run import (
+    BEST_EPISODE,
+    BEST_WS,
+    TABLE_SUFFIX,
+    log_csv_table,
+    log_model,
+    update_summary,
+)
 
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
 
@@ -250,7 +258,9 @@ class Trainer:
         metrics = {f"il/{k}": demo[k] for k in ("SR", "CR", "Time")}
         metrics["il/final_loss"] = losses[-1] if losses else math.nan
         metrics["il/states"] = float(data.batch_size[0])
-        log_scalars(self.logger, metrics, step=0)
+        for epoch, loss in enumerate(losses, start=1):  # il/step counts imitation epochs
+            log_scalars(self.logger, {"il/loss": loss}, step=epoch)
+        log_scalars(self.logger, metrics, step=len(losses))
         return metrics
 
     def _sync_target(self) -> None:
@@ -288,6 +298,8 @@ class Trainer:
         row = {"episode": c.episodes, "updates": c.updates, "wall_s": round(self._tick_wall(), 1), **summary}
         self._append_csv(self.run_dir / "metrics" / "val.csv", row)
         log_scalars(self.logger, {f"val/{k}": v for k, v in summary.items()}, step=c.episodes)
+        if math.isfinite(c.best_ws):  # the model selection's pick, which summary="max" cannot tell
+            update_summary(self.logger, {BEST_WS: c.best_ws, BEST_EPISODE: c.best_episode})
         if self.cfg.logger.video and type(self.logger).__name__ == "WandbLogger":
             self._log_validation_video()
         return summary
@@ -318,10 +330,17 @@ class Trainer:
             progress=t.progress,
             desc="test",
         )
-        write_episodes_csv(records, self.test_metrics_path.parent / "episodes.csv")
+        episodes_csv = write_episodes_csv(records, self.test_metrics_path.parent / "episodes.csv")
         # written last and atomically: a metrics.json is always a finished test (see ``run``)
         write_text_atomic(json.dumps(summary, indent=2, allow_nan=True), self.test_metrics_path)
-        log_scalars(self.logger, {f"test/{k}": v for k, v in summary.items()}, step=self.counters.episodes)
+        c = self.counters
+        log_scalars(self.logger, {f"test/{k}": v for k, v in summary.items()}, step=c.episodes)
+        log_csv_table(self.logger, f"test/{TABLE_SUFFIX}", episodes_csv, step=c.episodes)
+        if self.cfg.logger.log_model:
+            numbers = {"val_WS": c.best_ws, **{f"test_{k}": summary.get(k, math.nan) for k in TABLE_KEYS}}
+            log_model(self.logger, self.best_path, aliases=["best"],
+                      metadata={"method": self.cfg.method, "episode": c.best_episode,
+                                **{k: v for k, v in numbers.items() if math.isfinite(v)}})
         return summary
 
     def reinforcement(self) -> None:
