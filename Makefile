@@ -8,7 +8,7 @@ ARGS   ?=
 $(VENV): pyproject.toml
 	python3 -m venv .venv
 	.venv/bin/pip install -q --upgrade pip
-	.venv/bin/pip install -q -e '.[test,launchers,bench]'
+	.venv/bin/pip install -q -e '.[test,launchers,bench,dashboards]'
 	touch $(VENV)
 
 setup: $(VENV)

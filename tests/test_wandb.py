@@ -12,6 +12,16 @@ from pathlib import Path
 
 import pytest
 
+from ebcadrl.dashboard import (
+    TEST_METRICS,
+    RunKeys,
+    build_views,
+    flatten,
+    main,
+    methods_view,
+    sweep_view,
+    view_spec,
+)
 from ebcadrl.training.wandb_run import hydra_metadata, run_identity, step_key, summary_op
 from ebcadrl.wandb_offline import OfflineRun, offline_runs
 from test_sweeps import multirun
@@ -102,11 +112,17 @@ def test_smoke_run_logs_axes_summary_config_media_table_and_model(tmp_path):
     assert evaluation.summary["test/episodes"] == 3 and evaluation.summary["test/episode_table"]["nrows"] == 3
 
 
-def test_reward_weight_sweep_offline_end_to_end(tmp_path):
-    """A 2 × 2 multirun over two collision weights: four runs in one group, distinct names, the swept
-    values in each config, the best validation WS in each summary, the test table, the first video."""
-    sweep = tmp_path / "sweep"
-    out = multirun(sweep, sweep=("reward.collision.child=-1,-4", "reward.collision.bicycle=-1,-2"))
+@pytest.fixture(scope="module")
+def reward_sweep(tmp_path_factory) -> tuple[Path, str]:
+    """A real 2 × 2 multirun over two collision weights, offline W&B: (sweep dir, its output)."""
+    sweep = tmp_path_factory.mktemp("reward") / "sweep"
+    return sweep, multirun(sweep, sweep=("reward.collision.child=-1,-4", "reward.collision.bicycle=-1,-2"))
+
+
+def test_reward_weight_sweep_offline_end_to_end(reward_sweep):
+    """Four runs in one group, distinct names, the swept values in each config, the best validation WS
+    in each summary, the test table, the first validation video."""
+    sweep, out = reward_sweep
     assert STEP_DROPPED not in out
     runs = offline_runs(sweep)
     assert len(runs) == 4
@@ -125,3 +141,73 @@ def test_reward_weight_sweep_offline_end_to_end(tmp_path):
         assert run.summary["test/episode_table"]["nrows"] == 2
         assert run.rows_with("val/video")[0]["val/step"] == 0
         check_logged_phases(run)
+
+
+# ------------------------------------------------------------------------------------- dashboards
+def panel_keys(panel) -> list[tuple[str, str]]:
+    """``(where, key)`` of every key a panel reads: ``history`` (curves, media), ``summary``, ``config``."""
+    where = {"SummaryMetric": "summary", "Config": "config"}
+    keys: list[tuple[str, str]] = []
+    for column in getattr(panel, "columns", None) or []:
+        keys.append((where[type(column.metric).__name__], column.metric.name))
+    for metric in [*(getattr(panel, "metrics", None) or []), getattr(panel, "metric", None)]:
+        if metric:
+            keys.append((where[type(metric).__name__], metric.name))
+    if type(panel).__name__ == "LinePlot":
+        keys += [("history", panel.x), *(("history", y) for y in panel.y)]
+    keys += [("history", k) for k in getattr(panel, "media_keys", None) or []]
+    return keys
+
+
+def test_dashboard_views_read_only_keys_the_sweep_logs(reward_sweep, tmp_path):
+    pytest.importorskip("wandb_workspaces", reason="the `dashboards` extra is not installed")
+    sweep, _ = reward_sweep
+    runs = offline_runs(sweep)
+    views = main([str(sweep), "--entity", "someone", "--dry-run", str(tmp_path / "views")])
+    written = sorted(p.name for p in (tmp_path / "views").iterdir())
+    assert written == ["health.json", "methods.json", "sweep.json"]
+    assert set(views) == {"sweep", "methods", "health"}
+    logged = {"history": set.intersection(*(r.history_keys() for r in runs)),
+              "summary": set.intersection(*(set(r.summary) for r in runs)),
+              "config": set.intersection(*(set(flatten(r.config)) for r in runs))}
+    kinds: dict[str, set[str]] = {}
+    for name, view in views.items():
+        assert (view.entity, view.project) == ("someone", "ebcadrl")
+        panels = [p for section in view.sections for p in section.panels]
+        kinds[name] = {type(p).__name__ for p in panels}
+        for panel in panels:
+            for where, key in panel_keys(panel):
+                assert key in logged[where], (name, type(panel).__name__, where, key)
+        filters = view_spec(view)["spec"]["section"]["runSets"][0]["filters"]["filters"]
+        (group,) = [f for f in filters if f["key"] == {"section": "run", "name": "group"}]
+        assert (group["op"], group["value"]) == ("IN", [f"eb_cadrl-{sweep.name}"])
+    assert {"ParallelCoordinatesPlot", "RunComparer"} <= kinds["sweep"]
+    parallel = views["sweep"].sections[0].panels[0]
+    assert type(parallel).__name__ == "ParallelCoordinatesPlot"
+    swept = [("config", "reward.collision.bicycle"), ("config", "reward.collision.child")]
+    assert panel_keys(parallel) == [*swept, *(("summary", k) for k in TEST_METRICS)]
+    curves = [p for s in views["methods"].sections for p in s.panels if type(p).__name__ == "LinePlot"]
+    assert [(p.x, p.y, p.groupby) for p in curves] == [("val/step", [k], "config.method")
+                                                       for k in ("val/SR", "val/CR", "val/WS")]
+    assert views["methods"].runset_settings.groupby[0].name == "method"
+    assert {"LinePlot", "MediaBrowser"} == kinds["health"]
+    health_keys = {k for s in views["health"].sections for p in s.panels for _, k in panel_keys(p)}
+    assert {"train/loss", "il/loss", "train/epsilon", "perf/updates_per_s", "perf/env_steps_per_s",
+            "val/video"} <= health_keys
+
+
+def test_dashboard_bad_input_names_what_is_missing(tmp_path):
+    with pytest.raises(ValueError, match="--entity is missing"):
+        build_views([tmp_path], entity=None)
+    with pytest.raises(ValueError, match=f"{tmp_path}: no offline W&B runs"):
+        build_views([tmp_path], entity="someone")
+    pytest.importorskip("wandb_workspaces", reason="the `dashboards` extra is not installed")
+    keys = RunKeys(history={"val/SR"}, summary=set(), config={"method", "reward.x"}, swept=["reward.x"],
+                   groups=["g"], methods=["eb_cadrl"], project="p")
+    with pytest.raises(ValueError, match="needs summary key 'test/WS'"):
+        sweep_view(keys, "someone", "p")
+    with pytest.raises(ValueError, match="needs summary key 'test/WS'"):
+        methods_view(keys, "someone", "p")
+    keys.swept = []
+    with pytest.raises(ValueError, match="differ in a reward"):
+        sweep_view(keys, "someone", "p")

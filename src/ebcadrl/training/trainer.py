@@ -127,6 +127,8 @@ class Trainer:
             max_steps = math.ceil(cfg.env.time_limit / cfg.env.time_step) + 1
             self.pending = PendingEpisodes(train_env.batch_size.numel(), max_steps)
         self._video_env: CrowdNavEnv | None = None
+        self._window_loss: torch.Tensor | float = 0.0  # the updates' loss since the last train/ row
+        self._window_updates = 0
         if cfg.algo.precision not in ("float32", "bfloat16"):
             raise ValueError(f"Trainer runs algo.precision float32 or bfloat16, got {cfg.algo.precision!r} "
                              "(build_trainer resolves 'auto')")
@@ -434,6 +436,9 @@ class Trainer:
         train = summarize(records, self.ws_weights, n_boot=0)
         row = {f"train/{k}": train[k] for k in ("SR", "CR", "WS", "discounted_return", "Time")}
         row["train/epsilon"] = float(self.egreedy.eps)
+        if self._window_updates:  # the mean V-learning loss of the window's updates
+            row["train/loss"] = float(self._window_loss) / self._window_updates
+        self._window_loss, self._window_updates = 0.0, 0
         row["perf/env_steps_per_s"] = steps / max(acting_s + updating_s, 1e-9)
         row["perf/updates_per_s"] = updates / max(updating_s, 1e-9)
         row["perf/acting_s"], row["perf/updating_s"] = acting_s, updating_s
@@ -477,6 +482,9 @@ class Trainer:
         self.optimizer.step()
         self.target_updater.step()
         self.counters.updates += 1
+        # summed on the device, read once per log window: no host sync per update
+        self._window_loss = self._window_loss + loss.detach().float()
+        self._window_updates += 1
 
     def run(self) -> dict[str, float]:
         """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
