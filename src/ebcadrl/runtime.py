@@ -49,7 +49,8 @@ def bfloat16_unsupported(device: torch.device) -> str | None:
     if device.type == "cuda":
         if not torch.cuda.is_available():
             return "CUDA is not available"
-        return None if torch.cuda.is_bf16_supported() else f"{torch.cuda.get_device_name(device)} lacks bfloat16"
+        name = torch.cuda.get_device_name(device)
+        return None if torch.cuda.is_bf16_supported() else f"{name} lacks bfloat16"
     if device.type != "cpu":
         return f"bfloat16 on {device.type} is not known to pay"
     flags = cpu_flags()

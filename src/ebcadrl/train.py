@@ -25,6 +25,7 @@ from ebcadrl.training.loggers import close_logger
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
 from ebcadrl.training.sweeps import record_failure
 from ebcadrl.training.trainer import TrainingDiverged
+from ebcadrl.training.wandb_run import hydra_metadata
 
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 log = logging.getLogger(__name__)
@@ -32,12 +33,14 @@ log = logging.getLogger(__name__)
 register_configs()
 
 
-def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None) -> tuple[dict[str, float], float]:
-    """Train one job into ``run_dir``; returns (the test metrics, the best validation WS).
+def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
+        hydra: dict | None = None) -> tuple[dict[str, float], float]:
+    """Train one job into ``run_dir``; returns (the test metrics, the best validation WS). ``hydra``:
+    the job's overrides and config-group choices (``wandb_run.hydra_metadata``), for the W&B run.
 
     The best validation WS is NaN when the job never validated (``trainer.val_episodes=0``)."""
     configure_torch(cfg)
-    trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group)
+    trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group, hydra=hydra)
     try:
         summary = trainer.run()
     finally:
@@ -76,7 +79,8 @@ def train_job(dcfg: DictConfig, hc: DictConfig) -> float:
     multirun = hc.mode.name == "MULTIRUN"
     cfg = start(dcfg, run_dir, list(hc.overrides.task))
     try:
-        _, best_val_ws = run(cfg, run_dir, sweep_group=Path(hc.sweep.dir).name if multirun else None)
+        _, best_val_ws = run(cfg, run_dir, sweep_group=Path(hc.sweep.dir).name if multirun else None,
+                             hydra=hydra_metadata(hc.overrides.task, hc.runtime.choices))
     except (TrainingDiverged, CheckpointError) as err:
         raise JobRefused(str(err)) from None
     return float(best_val_ws)

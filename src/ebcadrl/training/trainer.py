@@ -48,6 +48,14 @@ from ebcadrl.training.inductor_passes import UnfuseAddmm
 from ebcadrl.training.loggers import log_scalars
 from ebcadrl.training.pending import PendingEpisodes
 from ebcadrl.training.portable import pack_checkpoint, unpack_checkpoint
+from ebcadrl.training.wandb_run import (
+    BEST_EPISODE,
+    BEST_WS,
+    TABLE_SUFFIX,
+    log_csv_table,
+    log_model,
+    update_summary,
+)
 
 log = logging.getLogger(__name__)
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
@@ -131,6 +139,8 @@ class Trainer:
             max_steps = math.ceil(cfg.env.time_limit / cfg.env.time_step) + 1
             self.pending = PendingEpisodes(train_env.batch_size.numel(), max_steps)
         self._video_env: CrowdNavEnv | None = None
+        self._window_loss: torch.Tensor | float = 0.0  # the updates' loss since the last train/ row
+        self._window_updates = 0
         if cfg.algo.precision not in ("float32", "bfloat16"):
             raise ValueError(f"Trainer runs algo.precision float32 or bfloat16, got {cfg.algo.precision!r} "
                              "(build_trainer resolves 'auto')")
@@ -299,7 +309,9 @@ class Trainer:
         metrics = {f"il/{k}": demo[k] for k in ("SR", "CR", "Time")}
         metrics["il/final_loss"] = losses[-1] if losses else math.nan
         metrics["il/states"] = float(data.batch_size[0])
-        log_scalars(self.logger, metrics, step=0)
+        for epoch, loss in enumerate(losses, start=1):  # il/step counts imitation epochs
+            log_scalars(self.logger, {"il/loss": loss}, step=epoch)
+        log_scalars(self.logger, metrics, step=len(losses))
         return metrics
 
     def _sync_target(self) -> None:
@@ -338,6 +350,8 @@ class Trainer:
         row = {"episode": c.episodes, "updates": c.updates, "wall_s": round(self._tick_wall(), 1), **summary}
         self._append_csv(self.run_dir / "metrics" / "val.csv", row)
         log_scalars(self.logger, {f"val/{k}": v for k, v in summary.items()}, step=c.episodes)
+        if math.isfinite(c.best_ws):  # the model selection's pick, which summary="max" cannot tell
+            update_summary(self.logger, {BEST_WS: c.best_ws, BEST_EPISODE: c.best_episode})
         if self.cfg.logger.video and type(self.logger).__name__ == "WandbLogger":
             self._log_validation_video()
         return summary
@@ -371,12 +385,19 @@ class Trainer:
             progress=t.progress,
             desc="test",
         )
-        write_episodes_csv(records, self.test_metrics_path.parent / "episodes.csv")
+        episodes_csv = write_episodes_csv(records, self.test_metrics_path.parent / "episodes.csv")
         info = {**tested, "training_episodes": self.counters.episodes, "episodes": t.test_episodes}
         write_text_atomic(json.dumps(info, indent=2), self.test_metrics_path.parent / "info.json")
         # written last and atomically: a metrics.json is always a finished test (see ``run``)
         write_text_atomic(json.dumps(summary, indent=2, allow_nan=True), self.test_metrics_path)
-        log_scalars(self.logger, {f"test/{k}": v for k, v in summary.items()}, step=self.counters.episodes)
+        c = self.counters
+        log_scalars(self.logger, {f"test/{k}": v for k, v in summary.items()}, step=c.episodes)
+        log_csv_table(self.logger, f"test/{TABLE_SUFFIX}", episodes_csv, step=c.episodes)
+        if self.cfg.logger.log_model:
+            numbers = {"val_WS": c.best_ws, **{f"test_{k}": summary.get(k, math.nan) for k in TABLE_KEYS}}
+            log_model(self.logger, self.best_path, aliases=["best"],
+                      metadata={"method": self.cfg.method, "episode": c.best_episode,
+                                **{k: v for k, v in numbers.items() if math.isfinite(v)}})
         return summary
 
     def reinforcement(self) -> None:
@@ -471,6 +492,9 @@ class Trainer:
         train = summarize(records, self.ws_weights, n_boot=0)
         row = {f"train/{k}": train[k] for k in ("SR", "CR", "WS", "discounted_return", "Time")}
         row["train/epsilon"] = float(self.egreedy.eps)
+        if self._window_updates:  # the mean V-learning loss of the window's updates
+            row["train/loss"] = float(self._window_loss) / self._window_updates
+        self._window_loss, self._window_updates = 0.0, 0
         row["perf/env_steps_per_s"] = steps / max(acting_s + updating_s, 1e-9)
         row["perf/updates_per_s"] = updates / max(updating_s, 1e-9)
         row["perf/acting_s"], row["perf/updating_s"] = acting_s, updating_s
@@ -515,6 +539,9 @@ class Trainer:
         self.target_updater.step()
         self._loss_sum += loss.detach()  # no host sync here: _check_loss reads it after the round
         self.counters.updates += 1
+        # summed on the device, read once per log window: no host sync per update
+        self._window_loss = self._window_loss + loss.detach().float()
+        self._window_updates += 1
 
     def run(self) -> dict[str, float]:
         """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
