@@ -569,7 +569,8 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
     info = {"source": source.kind, "name": source.name, "method": cfg.method, "weights": source.weights,
             "run": source.run_dir, "training_episode": source.episode, "split": split, "episodes": episodes,
             "batch": batch, "device": str(device), "cpu": cpu_model(),
-            "precision": precisions["policy.precision"], "acting": result.acting, "overrides": list(overrides)}
+            "precision": precisions["policy.precision"], "acting": result.acting,
+            "overrides": list(overrides)}
     write_results(result, out_dir, info)
     s = result.summary
     print(format_summary(s, f"{source.name} [{source.describe()}] — {split}, {episodes} episodes"))
