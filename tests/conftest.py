@@ -1,4 +1,4 @@
-"""Shared test fixtures: one torch thread, the reference data beside the repo, the AMX kernel."""
+"""Shared test fixtures: one torch thread, the reference data in ``data/reference/``, the AMX kernel."""
 
 from __future__ import annotations
 
@@ -13,27 +13,21 @@ from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 torch.set_num_threads(1)
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
-ORCA_REFERENCE = SHARED / "reference" / "orca"
-EBCADRL_REFERENCE = SHARED / "reference" / "ebcadrl"
-
-
-def _require(path: Path) -> Path:
-    if not path.is_dir():
-        pytest.skip(f"reference data not found at {path} (expected ../shared beside the repo)")
-    return path
+REFERENCE = REPO / "data" / "reference"  # provenance and licences: data/reference/README.md
+ORCA_REFERENCE = REFERENCE / "orca"
+EBCADRL_REFERENCE = REFERENCE / "ebcadrl"
 
 
 @pytest.fixture(scope="session")
 def orca_reference() -> Path:
-    """``../shared/reference/orca``: RVO2 trajectories."""
-    return _require(ORCA_REFERENCE)
+    """``data/reference/orca``: RVO2 trajectories."""
+    return ORCA_REFERENCE
 
 
 @pytest.fixture(scope="session")
 def ebcadrl_reference() -> Path:
-    """``../shared/reference/ebcadrl``: the authors' features, values and checkpoints."""
-    return _require(EBCADRL_REFERENCE)
+    """``data/reference/ebcadrl``: the authors' features, values and checkpoints."""
+    return EBCADRL_REFERENCE
 
 
 @pytest.fixture(scope="session")

@@ -1,4 +1,4 @@
-"""Batched ORCA against RVO2's trajectories (``../shared/reference/orca``) and its own invariants."""
+"""Batched ORCA against RVO2's trajectories (``data/reference/orca``) and its own invariants."""
 
 from __future__ import annotations
 
