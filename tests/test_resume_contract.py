@@ -15,9 +15,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from ebcadrl.config import MAX_SEED, check_presets, register_configs, to_objects, validate_config
+from ebcadrl.config import CONF_DIR, MAX_SEED, check_presets, register_configs, to_objects, validate_config
 from ebcadrl.sim.scenarios import SPLIT_OFFSETS
-from ebcadrl.train import CONF_DIR, run
+from ebcadrl.train import run
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
 from ebcadrl.training.trainer import TrainingDiverged
 from test_train import REPO

@@ -12,8 +12,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from ebcadrl.config import MAX_DIRNAME, short_dirname
-from ebcadrl.train import CONF_DIR
+from ebcadrl.config import CONF_DIR, MAX_DIRNAME, short_dirname
 from ebcadrl.wandb_offline import read_wandb_records
 from test_train import REPO
 

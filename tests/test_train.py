@@ -19,9 +19,9 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigKeyError, ValidationError
 
-from ebcadrl.config import register_configs, to_objects, validate_config
+from ebcadrl.config import CONF_DIR, register_configs, to_objects, validate_config
 from ebcadrl.evaluate import main as evaluate_main
-from ebcadrl.train import CONF_DIR, run
+from ebcadrl.train import run
 from ebcadrl.wandb_offline import read_wandb_records
 
 REPO = Path(__file__).resolve().parents[1]

@@ -976,5 +976,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The console script ``ebcadrl-bench`` (and ``python -m ebcadrl.bench``)."""
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    cli()

@@ -28,6 +28,8 @@ from ebcadrl.sim.env import EnvConfig, validate_env
 from ebcadrl.sim.reward import RewardConfig, validate_reward
 from ebcadrl.sim.scenarios import SPLIT_OFFSETS, sample_scenes, validate_scenario
 
+# The Hydra config groups and presets: package data, so an installed ebcadrl finds them too.
+CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 
 @dataclass
 class AlgoConfig:

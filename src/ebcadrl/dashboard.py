@@ -218,8 +218,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     return views
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The console script ``ebcadrl-dashboard`` (and ``python -m ebcadrl.dashboard``): a bad argument
+    exits with one line."""
     try:
         main()
     except ValueError as err:
         sys.exit(f"ebcadrl.dashboard: {err}")
+
+
+if __name__ == "__main__":
+    cli()

@@ -53,6 +53,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from ebcadrl.config import (
+    CONF_DIR,
     Config,
     check_known_keys,
     check_presets,
@@ -68,7 +69,6 @@ from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.report import EVAL_PRINT_METRICS, format_value
 from ebcadrl.runtime import choose_precision, cpu_model
 from ebcadrl.sim.env import CrowdNavEnv
-from ebcadrl.train import CONF_DIR as TRAIN_CONF_DIR
 from ebcadrl.training.builders import (
     configure_torch,
     discount_of,
@@ -84,7 +84,6 @@ from ebcadrl.training.loggers import close_logger, log_scalars, make_logger, rea
 from ebcadrl.training.wandb_run import TABLE_SUFFIX, log_csv_table, run_identity
 from ebcadrl.wandb_offline import read_offline_run
 
-CONF_DIR = Path(TRAIN_CONF_DIR)
 SOURCE_KEYS = ("run", "checkpoint", "release", "policy")
 DEFAULT_EPISODES = {"val": 500, "test": 1000}
 EVAL_OPTIONS = {
@@ -206,7 +205,7 @@ def _apply_override(dcfg: DictConfig, override: Override) -> None:
             del node[leaf]
         return
     value = override.value()
-    if "." not in key and isinstance(value, str) and (CONF_DIR / key / f"{value}.yaml").is_file():
+    if "." not in key and isinstance(value, str) and (Path(CONF_DIR) / key / f"{value}.yaml").is_file():
         dcfg[key] = compose_config([f"{key}={value}"])[key]  # the group option with its own defaults
         return
     if not override.is_add() and OmegaConf.select(dcfg, key, default=_MISSING) is _MISSING:
@@ -583,8 +582,14 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
     return result
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The console script ``ebcadrl-evaluate`` (and ``python -m ebcadrl.evaluate``): a bad argument exits with
+    one line."""
     try:
         main()
     except ValueError as err:
         sys.exit(f"ebcadrl.evaluate: {err}")
+
+
+if __name__ == "__main__":
+    cli()

@@ -390,8 +390,14 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     return written
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The console script ``ebcadrl-render`` (and ``python -m ebcadrl.render``): a bad argument exits with
+    one line."""
     try:
         main()
     except ValueError as err:
         sys.exit(f"ebcadrl.render: {err}")
+
+
+if __name__ == "__main__":
+    cli()

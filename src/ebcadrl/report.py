@@ -741,8 +741,14 @@ def main(argv: Sequence[str] | None = None) -> Path:
     return report
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The console script ``ebcadrl-report`` (and ``python -m ebcadrl.report``): a bad argument exits with
+    one line."""
     try:
         main()
     except ValueError as err:
         sys.exit(f"ebcadrl.report: {err}")
+
+
+if __name__ == "__main__":
+    cli()

@@ -18,7 +18,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from ebcadrl.config import Config, check_presets, register_configs, to_objects, validate_config
+from ebcadrl.config import CONF_DIR, Config, check_presets, register_configs, to_objects, validate_config
 from ebcadrl.training.builders import build_trainer, configure_torch, resolve_device
 from ebcadrl.training.checkpoint import CheckpointError
 from ebcadrl.training.loggers import close_logger
@@ -27,7 +27,6 @@ from ebcadrl.training.sweeps import record_failure
 from ebcadrl.training.trainer import TrainingDiverged
 from ebcadrl.training.wandb_run import hydra_metadata
 
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 log = logging.getLogger(__name__)
 
 register_configs()
