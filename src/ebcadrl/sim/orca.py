@@ -35,11 +35,14 @@ Implementation notes (why the code looks the way it does):
 from __future__ import annotations
 
 import functools
+from dataclasses import fields
 
 import torch
 from torch import Tensor
 
-__all__ = ["orca_velocities", "preferred_velocity"]
+from ebcadrl.sim.orca_obstacles import ObstacleSet, obstacle_lines, polygon_obstacles
+
+__all__ = ["ObstacleSet", "orca_velocities", "polygon_obstacles", "preferred_velocity"]
 
 _EPS = 1e-5  # RVO_EPSILON; compared against float32 tensors, so it is the float32 value 1e-5f
 _BIG = float(torch.finfo(torch.float32).max)  # marks neighbours already taken in the selection
@@ -234,11 +237,15 @@ def _projected(gi: Tensor, gq: Tensor, keep: Tensor) -> Tensor:
     return torch.stack((px, py, (ex * inv).mul_(keep), (ey * inv).mul_(keep)), 1)
 
 
-def _line_lp(gi: Tensor, gq: Tensor, keep: Tensor, radius: Tensor, lazy_ok: bool = False):
-    """LP3's solve on line(s) ``gi`` ``[4, R]``: LP2 over its bisectors with the earlier lines ``gq``
-    ``[Q, 4, R]`` (pairs with ``keep`` ``[Q, R]`` = 0 left out), maximising along ``perpL(d_i)`` within the
-    speed disc of ``radius`` ``[R]``. Returns ``(result [2, R], ok [R])``."""
+def _line_lp(gi: Tensor, gq: Tensor, keep: Tensor, radius: Tensor, lazy_ok: bool = False,
+             hard: Tensor | None = None):
+    """LP3's solve on line(s) ``gi`` ``[4, R]``: LP2 over the hard (obstacle) lines ``hard`` ``[H, 4, R]``
+    as they are, then its bisectors with the earlier agent lines ``gq`` ``[Q, 4, R]`` (pairs with ``keep``
+    ``[Q, R]`` = 0 left out), maximising along ``perpL(d_i)`` within the speed disc of ``radius`` ``[R]``.
+    Returns ``(result [2, R], ok [R])``."""
     P = _projected(gi, gq, keep)
+    if hard is not None:
+        P = torch.cat((hard, P))
     ox, oy = -gi[_DY], gi[_DX]
     X = _lp1_extras(P, radius * radius, ox, oy, True)
     lazy = lazy_ok and P.shape[2] * P.shape[0] ** 2 >= _LAZY_MIN
@@ -246,18 +253,19 @@ def _line_lp(gi: Tensor, gq: Tensor, keep: Tensor, radius: Tensor, lazy_ok: bool
     return res, ok
 
 
-def _lp3_first(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, Q: int, lazy: bool):
-    """LP3's first pass (see ``_lp3``): the failing line ``begin`` of every row, projected against the lines
-    ``q < min(begin, Q)``. Returns ``(res [2, S], distance [S], later [K, S], more [S])``: the result after
-    that line, its distance, the 0/1 mask of the later used lines, and whether a later one is violated by
-    more than the distance. ``lazy`` as in ``_line_lp``."""
+def _lp3_first(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, Q: int, lazy: bool,
+               H: int = 0):
+    """LP3's first pass (see ``_lp3``): the failing line ``begin`` of every row, projected against the agent
+    lines ``H <= q < min(begin, H + Q)`` (the first ``H`` lines are hard). Returns ``(res [2, S], distance
+    [S], later [K, S], more [S])``: the result after that line, its distance, the 0/1 mask of the later used
+    lines, and whether a later one is violated by more than the distance. ``lazy`` as in ``_line_lp``."""
     K, _, S = G.shape
     lines = torch.arange(K, device=G.device, dtype=torch.float32)
     failed = _lt(begin, float(K))  # without gathering rows, LP2's successes come along (begin = K)
     b_idx = begin.clamp_max(K - 1).to(torch.long)
     gb = torch.gather(G, 0, b_idx.view(1, 1, S).expand(1, 4, S))[0]
-    keep = _lt(lines[:Q].view(Q, 1), begin, (Q, S)).mul_(valid[:Q])
-    inner, ok = _line_lp(gb, G[:Q], keep, radius, lazy)
+    keep = _lt(lines[H : H + Q].view(Q, 1), begin, (Q, S)).mul_(valid[H : H + Q])
+    inner, ok = _line_lp(gb, G[H : H + Q], keep, radius, lazy, G[:H] if H else None)
     res = _pick(ok.mul_(failed), inner, res)  # a failed inner LP2 keeps the saved result
     e = gb[_PX : _PY + 1] - res
     distance = gb[_DX] * e[1] - gb[_DY] * e[0]
@@ -290,9 +298,10 @@ def _compiled_lp3():
 
 
 def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, lazy_ok: bool,
-         compiled: bool = False) -> Tensor:
-    """linearProgram3 for S rows: lines ``G`` ``[K, 4, S]`` (``valid`` ``[K, S]``), LP2's partial result
-    ``res`` ``[2, S]``, its failing line ``begin`` ``[S]`` (float) and the speed limit ``radius`` ``[S]``.
+         compiled: bool = False, H: int = 0) -> Tensor:
+    """linearProgram3 for S rows: lines ``G`` ``[K, 4, S]`` (``valid`` ``[K, S]``) of which the first ``H``
+    are obstacle lines (hard: never projected, always in the inner LP2), LP2's partial result ``res``
+    ``[2, S]``, its failing line ``begin`` ``[S]`` (float) and the speed limit ``radius`` ``[S]``.
     ``lazy_ok`` gathers rows (CPU); ``compiled`` runs the three stages of ``_compiled_lp3``.
 
     LP3 always visits the failing line first (LP2's partial result violates it); that inner LP2 is solved for
@@ -309,10 +318,11 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
         lazy = False
     else:
         first, line_lp, later_pass, lazy = _lp3_first, _line_lp, _lp3_later, lazy_ok
-    # line b is projected against the lines q < b; eager on the CPU, the trailing slots that no row uses
-    # (direction 0: never violated, and no later line they could constrain) are left out
-    Q = max(1, min(K - 1, int(begin.max()))) if lazy else K - 1
-    res, distance, later, more = first(G, valid, res, begin, radius, Q, lazy)
+    # line b is projected against the agent lines H <= q < b; eager on the CPU, the trailing slots that no
+    # row uses (direction 0: never violated, and no later line they could constrain) are left out
+    Qa = max(K - 1 - H, 0)  # agent lines that can be projected (the last line never is)
+    Q = min(max(1, min(Qa, int(begin.max()) - H)), K - H) if lazy else Qa
+    res, distance, later, more = first(G, valid, res, begin, radius, Q, lazy, H)
     # pass 2: the rows with a later line violated by more than `distance`
     if lazy_ok:
         idx = more.nonzero().squeeze(1)
@@ -333,18 +343,22 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
         pi = pairs.div(T, rounding_mode="floor")
         pt = pairs - pi * T
         gip = gi.reshape(4, K * T).index_select(1, pairs)
-        Q = int(pi.max()) if lazy else K - 1  # line i is projected against q < i (pairs has i >= 1)
+        Q = max(0, int(pi.max()) - H) if lazy else Qa  # line i is projected against H <= q < i
         pif = pi.to(torch.float32)
-        keep2 = _lt(lines[:Q].view(Q, 1), pif, (Q, pairs.numel())).mul_(valid2[:Q].index_select(1, pt))
-        inner_p, ok_p = line_lp(gip, G2[:Q].index_select(2, pt), keep2, rad2.index_select(0, pt), lazy)
+        keep2 = _lt(lines[H : H + Q].view(Q, 1), pif, (Q, pairs.numel()))
+        keep2.mul_(valid2[H : H + Q].index_select(1, pt))
+        hard = G2[:H].index_select(2, pt) if H else None
+        inner_p, ok_p = line_lp(gip, G2[H : H + Q].index_select(2, pt), keep2, rad2.index_select(0, pt), lazy,
+                                hard)
         inner = torch.zeros(2, K * T, dtype=torch.float32, device=dev).index_copy_(1, pairs, inner_p)
         ok = torch.zeros(K * T, dtype=torch.float32, device=dev).index_copy_(0, pairs, ok_p)
     else:
-        q = lines[: K - 1].view(K - 1, 1, 1)
-        keep2 = _lt(q, lines.view(1, K, 1), (K - 1, K, 1)) * valid2[: K - 1].unsqueeze(1)
+        q = lines[H : H + Qa].view(Qa, 1, 1)
+        keep2 = _lt(q, lines.view(1, K, 1), (Qa, K, 1)) * valid2[H : H + Qa].unsqueeze(1)
         keep2 = keep2 * later2.unsqueeze(0)
-        gq = G2[: K - 1].unsqueeze(2).expand(K - 1, 4, K, T).reshape(K - 1, 4, K * T)
-        inner, ok = line_lp(gi.reshape(4, K * T), gq, keep2.view(K - 1, K * T), rad2.repeat(K), lazy)
+        gq = G2[H : H + Qa].unsqueeze(2).expand(Qa, 4, K, T).reshape(Qa, 4, K * T)
+        hard = G2[:H].unsqueeze(2).expand(H, 4, K, T).reshape(H, 4, K * T) if H else None
+        inner, ok = line_lp(gi.reshape(4, K * T), gq, keep2.view(Qa, K * T), rad2.repeat(K), lazy, hard)
     res2 = later_pass(G2, later2, res2, dist2, inner.view(2, K, T), ok.view(K, T))
     if lazy_ok:
         return res.index_copy_(1, idx, res2)
@@ -367,6 +381,11 @@ def _constants(N: int, M: int, device: torch.device):
     env = a % M  # environment of each agent in the flattened [N*M] layout
     agent = (a // M).to(torch.float32)  # local agent index
     return diag, j_idx, env, agent
+
+
+def _obstacle_tensors(obstacles: ObstacleSet) -> tuple[Tensor, ...]:
+    """The tensors of an ``ObstacleSet`` in field order (``dataclasses.astuple`` would copy them)."""
+    return tuple(getattr(obstacles, f.name) for f in fields(obstacles))
 
 
 def _to_nm(t: Tensor, M: int, N: int) -> Tensor:
@@ -413,6 +432,8 @@ def orca_velocities(
     static: Tensor | None = None,
     present: Tensor | None = None,
     static_responsibility: str = "full",
+    obstacles: ObstacleSet | None = None,
+    time_horizon_obst=None,
     compile: bool = False,
 ) -> Tensor:
     """One ORCA step (RVO2's ``computeNewVelocity`` for every agent): the new velocities, m/s.
@@ -425,6 +446,10 @@ def orca_velocities(
     0) and a moving neighbour gives them the full ORCA correction (``p = v + u``) with
     ``static_responsibility="full"`` or RVO2's zero-speed-agent half (``v + u/2``) with ``"half"``.
     ``present`` ``[..., N]`` bool: absent agents are nobody's neighbour and get velocity 0.
+    ``obstacles``: polygon obstacles (``polygon_obstacles``; batch shape ``[...]``, or ``[]`` for one set
+    shared by every scene), avoided as RVO2 does (obstacle lines first, hard in LP3), with
+    ``time_horizon_obst`` (s; float or ``[..., N]``, required with obstacles). Without obstacles the
+    result is bit for bit the same as before they existed.
     ``compile``: run the step through ``torch.compile`` (see the module notes): the same bits, about 1.9x
     the agent-steps/s on one CPU thread at B = 256 and ~2x more with two (Inductor's loops use OpenMP),
     after a compilation of about a minute per process the first time (Inductor's disk cache makes later
@@ -460,6 +485,17 @@ def orca_velocities(
         raise ValueError(f"max_neighbors must be a non-negative int, got {max_neighbors!r}")
     if not isinstance(compile, bool):
         raise ValueError(f"compile must be a bool, got {compile!r}")
+    if obstacles is not None:
+        if not isinstance(obstacles, ObstacleSet):
+            raise ValueError("obstacles must be an ObstacleSet (from polygon_obstacles), got "
+                             f"{type(obstacles).__name__}")
+        if obstacles.device != device:
+            raise ValueError(f"obstacles are on {obstacles.device}, expected {device}")
+        if tuple(obstacles.batch_shape) not in ((), tuple(batch_shape)):
+            raise ValueError(f"obstacles have batch shape {tuple(obstacles.batch_shape)}, expected "
+                             f"{tuple(batch_shape)} or () (shared)")
+        if time_horizon_obst is None:
+            raise ValueError("time_horizon_obst is required with obstacles")
 
     M = 1
     for s in batch_shape:
@@ -471,6 +507,10 @@ def orca_velocities(
     tau = _param("time_horizon", time_horizon, batch_shape, N, M, device)
     nd = _param("neighbor_dist", neighbor_dist, batch_shape, N, M, device)
     full = static_responsibility == "full"
+    obst = tau_obst = None
+    if obstacles is not None:
+        obst = obstacles.flat(M)
+        tau_obst = _param("time_horizon_obst", time_horizon_obst, batch_shape, N, M, device)
     args = [position.reshape(M, N, 2), velocity.reshape(M, N, 2), pref_velocity.reshape(M, N, 2),
             radius.reshape(M, N), max_speed.reshape(M, N), dt, tau, nd,
             None if static is None else static.reshape(M, N),
@@ -479,7 +519,7 @@ def orca_velocities(
     # environments per block: a power of two (a compiled block is fastest with few, round shapes)
     step = 1 << (max(1, _BLOCK_AGENTS // N).bit_length() - 1) if device.type in _HOST_DEVICES else M
     if step >= M:
-        return _orca_block(*args, K, full, compile).reshape(shape2)
+        return _orca_block(*args, obst, tau_obst, K, full, compile).reshape(shape2)
     out = []
     for m in range(0, M, step):
         rows = torch.arange(m, m + step, device=device).clamp_max_(M - 1)
@@ -489,7 +529,9 @@ def orca_velocities(
             rows = slice(m, M)
         # (a compiled block keeps one shape: the last block repeats the last environment up to full size)
         block = (a if a is None or a.dim() == 0 else a[rows] for a in args)
-        out.append(_orca_block(*block, K, full, compile))
+        obst_rows = None if obst is None else obst.rows(rows)
+        tau_rows = tau_obst if tau_obst is None or tau_obst.dim() == 0 else tau_obst[rows]
+        out.append(_orca_block(*block, obst_rows, tau_rows, K, full, compile))
     return torch.cat(out)[:M].reshape(shape2)
 
 
@@ -605,14 +647,16 @@ def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv
     return G, _lp1_extras(G, r2, ox, oy, False), valid
 
 
-def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
-               constants, K: int, full: bool, fused: bool, lazy: bool):
-    """Everything of ``_orca_block`` up to LP3, in the flattened ``[N*M]`` layout: neighbours, ORCA lines and
-    LP2 (``constants``: ``_constants(N, M, device)``; ``lazy`` as in ``_lp2``; ``fused`` as in ``_nearest``).
-    With ``lazy=False`` the shapes are fixed and nothing syncs with the host, so the stage compiles into one
-    graph. Returns ``(res [2, A], G [K, 4, A],
-    valid [K, A], fail [A], vmax [A], moving [N, M] bool or None)``; ``G``, ``valid`` and ``fail`` are None
-    for ``K = 0``."""
+def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
+               tau_obst, constants, K: int, full: bool, fused: bool, lazy: bool, trim: bool = False):
+    """Everything of ``_orca_block`` up to LP3, in the flattened ``[N*M]`` layout: neighbours, obstacle and
+    agent ORCA lines and LP2 (``constants``: ``_constants(N, M, device)``; ``lazy`` as in ``_lp2``; ``fused``
+    as in ``_nearest``; ``obst``: the tensors of a flat ``ObstacleSet`` or None, ``tau_obst`` their time
+    horizon; ``trim`` drops the obstacle slots no row uses, a host sync). With ``lazy=False`` and
+    ``trim=False`` the shapes are fixed and nothing syncs with the host, so the stage compiles into one
+    graph. Returns ``(res [2, A], G [L, 4, A], valid [L, A], fail [A], vmax [A], moving [N, M] bool or
+    None)``: the ``L = H + K`` lines are the ``H`` obstacle lines, then the agent lines; ``G``, ``valid``
+    and ``fail`` are None without any line."""
     M, N = radius.shape
     A = N * M
     inv_dt = _agent_nm(dt, M, N).reciprocal()
@@ -645,10 +689,17 @@ def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd
     inv_o = _sqrt(torch.addcmul(not_over, o2, over)).reciprocal_()
     res = torch.stack((_pick(over, (ox * inv_o) * vmax, ox, not_over),
                        _pick(over, (oy * inv_o) * vmax, oy, not_over)))
-    if K == 0:
+    if K == 0 and obst is None:
         return res, None, None, None, vmax, moving
     G, X, valid = _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv_tau, nd, K,
                               full, *constants, fused=fused)
+    if obst is not None:
+        mov = None if moving is None else moving.view(A).to(torch.float32)
+        Go, valid_o = obstacle_lines(px.view(A), py.view(A), vx.view(A), vy.view(A), rad.view(A), vmax,
+                                     _agent_nm(tau_obst, M, N), ObstacleSet(*obst), constants[2], mov, trim)
+        G = torch.cat((Go, G))
+        X = torch.cat((_lp1_extras(Go, r2, ox, oy, False), X))
+        valid = torch.cat((valid_o, valid))
     res, _, fail = _lp2(G, X, res, False, lazy, True)
     return res, G, valid, fail, vmax, moving
 
@@ -661,28 +712,33 @@ def _compiled_block_lp2():
 
 
 def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
-                K: int, full: bool, compiled: bool = False) -> Tensor:
-    """``orca_velocities`` for ``[M, N, ...]`` inputs (validated; parameters 0-dim or ``[M, N]``);
-    ``compiled`` runs the compiled stages (``_compiled_block_lp2``, ``_compiled_lp3``)."""
+                obstacles, tau_obst, K: int, full: bool, compiled: bool = False) -> Tensor:
+    """``orca_velocities`` for ``[M, N, ...]`` inputs (validated; parameters 0-dim or ``[M, N]``;
+    ``obstacles`` a flat ``ObstacleSet`` of these M scenes or shared, or None); ``compiled`` runs the
+    compiled stages (``_compiled_block_lp2``, ``_compiled_lp3``)."""
     M, N = radius.shape
     A = N * M
     host = position.device.type in _HOST_DEVICES
-    args = (position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
-            _constants(N, M, position.device), K, full)
-    if compiled and K > 0:
+    obst = None if obstacles is None else _obstacle_tensors(obstacles)
+    args = (position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
+            tau_obst, _constants(N, M, position.device), K, full)
+    if compiled and (K > 0 or obst is not None):
         res, G, valid, fail, vmax, moving = _compiled_block_lp2()(*args)
     else:
-        lazy = host and A * K * K >= _LAZY_MIN
-        res, G, valid, fail, vmax, moving = _block_lp2(*args, fused=False, lazy=lazy)
-    if K > 0:  # LP3 on the rows where LP2 failed
+        L = K + (0 if obstacles is None else obstacles.num_edges)  # at most this many lines
+        lazy = host and A * L * L >= _LAZY_MIN
+        res, G, valid, fail, vmax, moving = _block_lp2(*args, fused=False, lazy=lazy, trim=host)
+    L = 0 if G is None else G.shape[0]
+    if L > 0:  # LP3 on the rows where LP2 failed
+        H = L - K
         if host:
-            idx = _lt(fail, float(K)).nonzero().squeeze(1)
+            idx = _lt(fail, float(L)).nonzero().squeeze(1)
             if idx.numel():
                 res.index_copy_(1, idx, _lp3(G.index_select(2, idx), valid.index_select(1, idx),
                                              res.index_select(1, idx), fail.index_select(0, idx),
-                                             vmax.index_select(0, idx), True, compiled))
+                                             vmax.index_select(0, idx), True, compiled, H))
         else:
-            res = _lp3(G, valid, res, fail, vmax, False, compiled)
+            res = _lp3(G, valid, res, fail, vmax, False, compiled, H)
 
     out = res.view(2, N, M)
     if moving is not None:
