@@ -694,9 +694,11 @@ def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd
     G, X, valid = _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv_tau, nd, K,
                               full, *constants, fused=fused)
     if obst is not None:
-        mov = None if moving is None else moving.view(A).to(torch.float32)
-        Go, valid_o = obstacle_lines(px.view(A), py.view(A), vx.view(A), vy.view(A), rad.view(A), vmax,
-                                     _agent_nm(tau_obst, M, N), ObstacleSet(*obst), constants[2], mov, trim)
+        mov = None if moving is None else moving.to(torch.float32)
+        tau_o = _agent_nm(tau_obst, M, N)
+        Go, valid_o = obstacle_lines(px, py, vx, vy, rad, vmax.view(N, M),
+                                     tau_o if tau_o.dim() == 0 else tau_o.view(N, M), ObstacleSet(*obst), mov,
+                                     trim)
         G = torch.cat((Go, G))
         X = torch.cat((_lp1_extras(Go, r2, ox, oy, False), X))
         valid = torch.cat((valid_o, valid))

@@ -303,42 +303,54 @@ def _inv_norm(x: Tensor, y: Tensor) -> Tensor:
     return (n2.double().sqrt_().float() + (n2 == 0)).reciprocal_()
 
 
-def _per_agent(t: Tensor, env: Tensor | None) -> Tensor:
-    """``[m, E, ...]`` obstacle data -> ``[E, ..., A]`` (gathered per agent's scene) or ``[E, ..., 1]``."""
-    t = t.movedim(0, -1)
-    return t if env is None else t.index_select(-1, env)
+def _edge_view(t: Tensor) -> Tensor:
+    """``[m, E, ...]`` obstacle data -> ``[E, ..., 1, m]``: broadcasts against agents laid out ``[N, M]``
+    (``m`` = M, or 1 for a set shared by every scene)."""
+    return t.movedim(0, -1).unsqueeze(-2)
+
+
+def _tree_sum(T: Tensor, W: Tensor) -> Tensor:
+    """``sum_a T[a, e] * W[a]``: subtree matrix ``T`` ``[m, E(a), E(e)]`` (0/1) against ``W`` ``[E, C, M]``;
+    returns ``[E(e), C, M]``. Exact: every product and sum is a small integer."""
+    E, C, M = W.shape
+    if T.shape[0] == 1:
+        return (T[0].t() @ W.reshape(E, C * M)).view(E, C, M)
+    return torch.bmm(T.transpose(1, 2), W.permute(2, 0, 1)).permute(1, 2, 0)
 
 
 def _neighbours(ax, ay, bx, by, ex, ey, el2, ob: dict, rng2: Tensor, keep: Tensor):
-    """RVO2's obstacle query: which edges are neighbours and their order. Inputs ``[E, A]`` (relative
-    positions of the edge ends ``a``, ``b``, the edge vector ``e``, its squared length), ``rng2`` ``[A]``;
-    ``keep`` ``[E, A]`` 0/1 (present edges of moving agents). Returns ``(s, order, count)``: the edge's
-    projection parameter ``s`` ``[E, A]``, the edges in neighbour order ``[E, A]`` (long, neighbours first)
-    and their number ``[A]``."""
+    """RVO2's obstacle query: which edges are neighbours and their order. Inputs ``[E, N, M]`` (relative
+    positions of the edge ends ``a``, ``b``, the edge vector ``e``, its squared length; edge-only ones may
+    broadcast), ``rng2`` ``[N, M]``; ``keep`` ``[E, N, M]`` 0/1 (present edges of moving agents). Returns
+    ``(s, order, count)``: the edge's projection parameter ``s`` ``[E, N, M]``, the edges in neighbour
+    order ``[E, N, M]`` (long, neighbours first) and their number ``[N, M]``."""
     E = ax.shape[0]
     lo = _det(ax, ay, ex, ey)  # leftOf(p1, p2, agent): < 0 on the edge's right side
     dsl = (lo * lo) / el2
     s = ((-ax) * ex + (-ay) * ey) / el2
     seg = torch.where(s < 0, ax * ax + ay * ay,
                       torch.where(s > 1, bx * bx + by * by, _mid_dist(ex, ey, s, ob)))
-    # the tree query: near side (left where lo >= 0), node, far side; the far side of an out-of-range line
-    # is never visited
-    ge = (lo >= 0).float()  # [E(a), A]
-    far = ob["left"] * (1.0 - ge).unsqueeze(1) + ob["right"] * ge.unsqueeze(1)  # [a, e, A]
+    # the tree query visits the near side (left where lo >= 0), the node, then the far side, and skips the
+    # far side of a node whose line is out of range. Edge e's visit rank: the size of its own near subtree
+    # plus, for every ancestor a that has e on its far side, 1 + the size of a's near subtree.
+    ge = (lo >= 0).float()  # [E(a), N, M]
+    lt = 1.0 - ge
+    near = ob["size_left"] * ge + ob["size_right"] * lt
+    up = near + 1.0
     blocked = (dsl >= rng2).float()
-    reached = 1.0 - (far * blocked.unsqueeze(1)).amax(0)
-    near = ob["size_left"] * ge + ob["size_right"] * (1.0 - ge)
-    rank = near + (far * (near + 1.0).unsqueeze(1)).sum(0)
-    ins = (reached * keep).bool() & (dsl < rng2) & (lo < 0) & (seg < rng2)
-    idx = torch.arange(E, dtype=torch.float32, device=ax.device).view(E, 1)
+    N = ax.shape[1]
+    from_left = _tree_sum(ob["left"], torch.cat((lt * up, lt * blocked), 1))
+    from_right = _tree_sum(ob["right"], torch.cat((ge * up, ge * blocked), 1))
+    rank = near + from_left[:, :N] + from_right[:, :N]
+    reached = (from_left[:, N:] + from_right[:, N:]) == 0
+    ins = reached & (keep > 0) & (dsl < rng2) & (lo < 0) & (seg < rng2)
     d = torch.where(ins, seg, float("inf"))
-    key = torch.where(ins, rank, E + idx)  # unique per agent; RVO2's insertion is stable in visit order
-    before = (d.unsqueeze(1) < d.unsqueeze(0)) | ((d.unsqueeze(1) == d.unsqueeze(0))
-                                                  & (key.unsqueeze(1) < key.unsqueeze(0)))
-    pos = before.sum(0)  # [e, A]: the slot of edge e
-    edge = torch.arange(E, device=ax.device).view(E, 1).expand_as(pos)
-    order = torch.empty_like(pos).scatter_(0, pos, edge)
-    return s, order, ins.sum(0)
+    # sorted by distance, ties in visit order (RVO2's insertion is stable): a stable sort by distance of
+    # the edges in rank order (ranks are unique; non-neighbours go last, by index)
+    idx = torch.arange(E, dtype=torch.float32, device=ax.device).view(E, 1, 1)
+    by_rank = torch.where(ins, rank, E + idx).argsort(0)
+    by_dist = torch.sort(torch.gather(d, 0, by_rank), dim=0, stable=True).indices
+    return s, torch.gather(by_rank, 0, by_dist), ins.sum(0)
 
 
 def _mid_dist(ex, ey, s, ob):
@@ -359,11 +371,14 @@ def _legs(rx, ry, d2, r):
     return left, right
 
 
-def _candidates(ax, ay, bx, by, ex, ey, s, vx, vy, r, inv_t, ob):
-    """The line every edge would give (``computeNewVelocity``'s obstacle loop body after the "already
-    covered" test). All ``[E, A]``. Returns ``(px, py, dx, dy, has)``: the line and whether there is one."""
-    c1, c2 = ob["c1"] > 0, ob["c2"] > 0
-    d1x, d1y, d2x, d2y, d0x, d0y = ob["d1x"], ob["d1y"], ob["d2x"], ob["d2y"], ob["d0x"], ob["d0y"]
+def _candidates(ax, ay, bx, by, ex, ey, s, c1, c2, d0x, d0y, d1x, d1y, d2x, d2y, vx, vy, r, inv_t):
+    """The line each neighbour edge would give (``computeNewVelocity``'s obstacle loop body after the
+    "already covered" test). Edge slots ``[S, N, M]``: relative positions of its ends ``a``, ``b``, its
+    vector ``e``, projection parameter ``s``, convexity of its ends ``c1``, ``c2`` (0/1), directions of
+    the previous, own and next edge ``d0``, ``d1``, ``d2``; the agent's velocity ``v``, radius ``r`` and
+    ``inv_t = 1/timeHorizonObst`` (``[N, M]`` or 0-dim). Returns ``(px, py, dx, dy, has)``: the line and
+    whether there is one."""
+    c1, c2 = c1 > 0, c2 > 0
     r2 = r * r
     da = ax * ax + ay * ay
     db = bx * bx + by * by
@@ -453,57 +468,65 @@ def _candidates(ax, ay, bx, by, ex, ey, s, vx, vy, r, inv_t, ob):
     return px, py, dx, dy, has
 
 
-def _edge_data(obstacles: ObstacleSet, env: Tensor | None) -> dict[str, Tensor]:
-    """The per-edge fields of a flat ``ObstacleSet`` per agent row: ``[E, A]`` (``[E, E, A]`` for the
-    tree), or broadcastable ``[E, 1]`` for a shared set (``env`` None)."""
-    p1, p2 = _per_agent(obstacles.point1, env), _per_agent(obstacles.point2, env)  # [E, 2, A|1]
-    d0, d1, d2 = (_per_agent(t, env) for t in (obstacles.direction0, obstacles.direction1,
-                                                 obstacles.direction2))
+def _edge_data(obstacles: ObstacleSet) -> dict[str, Tensor]:
+    """The per-edge fields of a flat ``ObstacleSet`` (batch ``m``), ``[E, 1, m]`` to broadcast against
+    agents laid out ``[N, M]``; the subtree matrices stay ``[m, E, E]`` (for ``_tree_sum``)."""
+    p1, p2 = _edge_view(obstacles.point1), _edge_view(obstacles.point2)  # [E, 2, 1, m]
+    d0, d1, d2 = (_edge_view(t) for t in (obstacles.direction0, obstacles.direction1, obstacles.direction2))
     out = {"p1x": p1[:, 0], "p1y": p1[:, 1], "p2x": p2[:, 0], "p2y": p2[:, 1], "d0x": d0[:, 0],
            "d0y": d0[:, 1], "d1x": d1[:, 0], "d1y": d1[:, 1], "d2x": d2[:, 0], "d2y": d2[:, 1]}
-    for key, name in (("c1", "convex1"), ("c2", "convex2"), ("present", "present"), ("left", "left"),
-                      ("right", "right"), ("size_left", "size_left"), ("size_right", "size_right")):
-        out[key] = _per_agent(getattr(obstacles, name), env)
+    for key, name in (("c1", "convex1"), ("c2", "convex2"), ("present", "present"),
+                      ("size_left", "size_left"), ("size_right", "size_right")):
+        out[key] = _edge_view(getattr(obstacles, name))
+    out["left"], out["right"] = obstacles.left, obstacles.right
     return out
 
 
+# the per-edge inputs of _candidates, gathered into neighbour order
+_SLOT_FIELDS = ("ax", "ay", "bx", "by", "ex", "ey", "s", "c1", "c2", "d0x", "d0y", "d1x", "d1y", "d2x", "d2y")
+
+
 def obstacle_lines(px: Tensor, py: Tensor, vx: Tensor, vy: Tensor, rad: Tensor, vmax: Tensor,
-                   tau_obst: Tensor, obstacles: ObstacleSet, env: Tensor, moving: Tensor | None,
+                   tau_obst: Tensor, obstacles: ObstacleSet, moving: Tensor | None,
                    trim: bool) -> tuple[Tensor, Tensor]:
     """The obstacle ORCA lines of every agent, in RVO2's order, packed to the front.
 
-    Agents flattened to ``A`` rows: position ``px``/``py`` (m), velocity ``vx``/``vy`` (m/s), radius
-    ``rad`` (m), speed limit ``vmax`` (m/s; all ``[A]``), ``tau_obst`` (``timeHorizonObst``, s; 0-dim or
-    ``[A]``), ``env`` ``[A]`` (long) each row's scene in the flat ``obstacles`` (batch ``[M]`` or ``[1]``),
-    ``moving`` ``[A]`` 0/1 or None (frozen agents get no lines). ``trim`` (host only) cuts the result to
-    the most lines any row has. Returns ``(G [H, 4, A], valid [H, A])``: the lines as the solver stores
-    them (point, direction; unused slots all 0) and their 0/1 mask.
+    Agents laid out ``[N, M]`` (M scenes innermost): position ``px``/``py`` (m), velocity ``vx``/``vy``
+    (m/s), radius ``rad`` (m), speed limit ``vmax`` (m/s), ``tau_obst`` (``timeHorizonObst``, s; 0-dim or
+    ``[N, M]``), ``moving`` 0/1 or None (frozen agents get no lines); ``obstacles`` flat, of batch ``[M]``
+    or ``[1]``. ``trim`` (host only) drops the edge slots that no agent uses. Returns ``(G [H, 4, N*M],
+    valid [H, N*M])``: the lines as the solver stores them (point, direction; unused slots all 0) and their
+    0/1 mask.
     """
-    ob = _edge_data(obstacles, None if obstacles.present.shape[0] == 1 else env)
+    ob = _edge_data(obstacles)
     ob["px"], ob["py"] = px, py
-    E, A = ob["p1x"].shape[0], px.shape[0]
-    ax, ay = ob["p1x"] - px, ob["p1y"] - py  # relativePosition1 [E, A]
-    bx, by = ob["p2x"] - px, ob["p2y"] - py  # relativePosition2
-    ex, ey = ob["p2x"] - ob["p1x"], ob["p2y"] - ob["p1y"]  # obstacleVector
-    el2 = ex * ex + ey * ey
+    E, (N, M) = ob["p1x"].shape[0], px.shape
+    f = {"ax": ob["p1x"] - px, "ay": ob["p1y"] - py,  # relativePosition1 [E, N, M]
+         "bx": ob["p2x"] - px, "by": ob["p2y"] - py,  # relativePosition2
+         "ex": ob["p2x"] - ob["p1x"], "ey": ob["p2y"] - ob["p1y"]}  # obstacleVector [E, 1, m]
+    el2 = f["ex"] * f["ex"] + f["ey"] * f["ey"]
     rng = tau_obst * vmax + rad
-    keep = ob["present"].expand(E, A) if moving is None else ob["present"] * moving
-    s, order, count = _neighbours(ax, ay, bx, by, ex, ey, el2, ob, rng * rng, keep)
+    keep = ob["present"].expand(E, N, M) if moving is None else ob["present"] * moving
+    f["s"], order, count = _neighbours(f["ax"], f["ay"], f["bx"], f["by"], f["ex"], f["ey"], el2, ob,
+                                       rng * rng, keep)
+    S = int(count.max()) if trim else E  # slots any agent uses
+    order = order[:S]
+    for key in _SLOT_FIELDS:
+        f[key] = torch.gather((ob[key] if key in ob else f[key]).expand(E, N, M), 0, order)
     inv_t = tau_obst.reciprocal()
-    cand = _candidates(ax, ay, bx, by, ex, ey, s, vx, vy, rad, inv_t, ob)
-    # into neighbour order: the line fields and the edge ends (for the "already covered" test)
-    lx, ly, ldx, ldy, has, qax, qay, qbx, qby = (torch.gather(t.expand(E, A), 0, order)
-                                                 for t in (*cand, ax, ay, bx, by))
-    has = has & (torch.arange(E, device=px.device).view(E, 1) < count)  # the slot holds a neighbour
-    return _cover(lx, ly, ldx, ldy, has, qax, qay, qbx, qby, rad, inv_t, trim)
+    lx, ly, ldx, ldy, has = _candidates(**f, vx=vx, vy=vy, r=rad, inv_t=inv_t)
+    has = has & (torch.arange(S, device=px.device).view(S, 1, 1) < count)  # the slot holds a neighbour
+    G, valid = _cover(lx, ly, ldx, ldy, has, f["ax"], f["ay"], f["bx"], f["by"], rad, inv_t, trim)
+    return G.view(G.shape[0], 4, N * M), valid.view(G.shape[0], N * M)
 
 
 def _cover(lx, ly, ldx, ldy, has, ax, ay, bx, by, rad, inv_t, trim: bool):
     """RVO2's "already covered" skip over the edge slots (sequential: it depends on the lines kept so far),
-    then the kept lines packed to the front. All ``[E, A]`` in neighbour order."""
-    E, A = lx.shape
+    then the kept lines packed to the front. All ``[S, N, M]`` in neighbour order; returns ``(G [H, 4, N,
+    M], valid [H, N, M])``."""
+    E = lx.shape[0]
     rt = inv_t * rad
-    kept = torch.zeros(E, A, dtype=torch.bool, device=lx.device)
+    kept = torch.zeros(lx.shape, dtype=torch.bool, device=lx.device)
     for k in range(E):
         if k == 0:
             kept[0] = has[0]
@@ -515,11 +538,12 @@ def _cover(lx, ly, ldx, ldy, has, ax, ay, bx, by, rad, inv_t, trim: bool):
         kept[k] = has[k] & ~covered
     # pack: the n-th kept line of a row goes to slot n (RVO2's orcaLines_ has no gaps)
     dest = torch.where(kept, kept.long().cumsum(0) - 1, E)
-    G = torch.zeros(E + 1, 4, A, dtype=torch.float32, device=lx.device)
+    shape = lx.shape[1:]
+    G = torch.zeros(E + 1, 4, *shape, dtype=torch.float32, device=lx.device)
     src = torch.stack((lx, ly, ldx, ldy), 1)  # the lines not kept go to the dropped slot E
-    G.scatter_(0, dest.unsqueeze(1).expand(E, 4, A), src)
-    valid = torch.zeros(E + 1, A, dtype=torch.float32, device=lx.device).scatter_(0, dest, kept.float())
+    G.scatter_(0, dest.unsqueeze(1).expand(E, 4, *shape), src)
+    valid = torch.zeros(E + 1, *shape, dtype=torch.float32, device=lx.device).scatter_(0, dest, kept.float())
     H = E
     if trim:
-        H = int(kept.sum(0).max()) if A else 0
+        H = int(kept.sum(0).max()) if kept.numel() else 0
     return G[:H], valid[:H]
