@@ -390,3 +390,13 @@ def test_compiled_step_with_obstacles_gives_the_same_bits():
         eager = _ours(sc, p, v, pref, obstacles)
         assert torch.equal(_ours(sc, p, v, pref, obstacles, compile=True), eager)
         p, v = p + eager * DT, eager
+
+
+def test_benchmark_with_walls_records():
+    from ebcadrl.sim.orca_bench import benchmark_orca, random_walls
+
+    walls = random_walls(3, 2)
+    assert walls.shape == (3, 2, 4, 2)
+    assert polygon_obstacles(walls).num_edges >= 8  # counter-clockwise rectangles, valid polygons
+    recs = benchmark_orca(batch_sizes=(2,), steps=1, warmup=1, repeats=1, walls=2)
+    assert recs[0]["walls"] == 2 and recs[0]["value"] > 0

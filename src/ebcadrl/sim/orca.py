@@ -8,7 +8,9 @@ tie exactly:
   (raw float32 coordinates), in ascending distance; exact distance ties go to the lower agent index (RVO2
   breaks them in kd-tree visit order, which shows only in symmetric set-ups, orca.md §10.3);
 * one ORCA half-plane per neighbour (orca.md §3), linearProgram2 with linearProgram1 (§5) and, where LP2
-  fails, linearProgram3 (§6); every agent reads its neighbours' *old* velocities (a Jacobi update).
+  fails, linearProgram3 (§6); every agent reads its neighbours' *old* velocities (a Jacobi update);
+* optionally, polygon obstacles (``orca_obstacles.py``: RVO2's processed obstacles and obstacle lines,
+  orca.md §8), whose lines come first and stay hard in LP3; without them nothing here changes.
 
 Implementation notes (why the code looks the way it does):
 

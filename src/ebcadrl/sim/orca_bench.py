@@ -1,6 +1,7 @@
 """Throughput of the batched ORCA step on the default 27-entity scene (DESIGN §9).
 
-``python -m ebcadrl.sim.orca_bench`` prints one record per batch size.
+``python -m ebcadrl.sim.orca_bench [--walls W]`` prints one record per batch size (``--walls``: W random
+3 m x 1 m walls per scene, avoided as RVO2 polygon obstacles).
 """
 
 from __future__ import annotations
@@ -9,9 +10,9 @@ import time
 
 import torch
 
-from ebcadrl.sim.orca import orca_velocities, preferred_velocity
+from ebcadrl.sim.orca import orca_velocities, polygon_obstacles, preferred_velocity
 
-__all__ = ["benchmark_orca", "benchmark_rvo2", "default_scene", "rvo2_unavailable"]
+__all__ = ["benchmark_orca", "benchmark_rvo2", "default_scene", "random_walls", "rvo2_unavailable"]
 
 
 def default_scene(batch: int, *, num_moving: int = 24, num_static: int = 3, width: float = 11.0,
@@ -56,9 +57,22 @@ def default_scene(batch: int, *, num_moving: int = 24, num_static: int = 3, widt
             "v_pref": v_pref.to(device), "static": is_static.expand(batch, n).contiguous().to(device)}
 
 
+def random_walls(batch: int, walls: int, *, seed: int = 0, extent: float = 3.0) -> torch.Tensor:
+    """``walls`` axis-aligned 3 m x 1 m rectangles per scene, centres uniform in ``[-extent, extent]²``,
+    half of them turned by 90°: counter-clockwise vertices ``[batch, walls, 4, 2]`` (m), for
+    ``polygon_obstacles``. They may overlap each other and the scene's entities (a timing scene)."""
+    g = torch.Generator().manual_seed(seed)
+    centre = (torch.rand(batch, walls, 1, 2, generator=g) * 2 - 1) * extent
+    half = torch.tensor([1.5, 0.5]).expand(batch, walls, 2).clone()
+    turn = torch.rand(batch, walls, generator=g) < 0.5
+    half[turn] = half[turn].flip(-1)
+    corner = torch.tensor([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    return centre + corner * half.unsqueeze(2)
+
+
 def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str = "cpu", *,
                    threads: int | None = 1, warmup: int = 3, repeats: int = 1,
-                   time_step: float = 0.25, compile: bool = False) -> list[dict]:
+                   time_step: float = 0.25, compile: bool = False, walls: int = 0) -> list[dict]:
     """Agent-steps per second of a crowd step (preferred velocity + ``orca_velocities`` + integration).
 
     One agent-step is one entity (moving or static, 27 per environment) advanced by one ``time_step``.
@@ -67,7 +81,8 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
     windows of ``steps`` steps each on the evolving crowd; the fastest window is reported (the least
     disturbed by other processes). ``threads`` sets ``torch.set_num_threads`` for the run (and restores it);
     None leaves it alone. ``compile`` passes ``compile=True`` to ``orca_velocities`` (the warm-up
-    includes the compilation). Returns one record per batch size.
+    includes the compilation). ``walls`` > 0 adds that many ``random_walls`` per scene as polygon
+    obstacles (time_horizon_obst 5 s; the records then carry ``walls``). Returns one record per batch size.
     """
     records = []
     old_threads = torch.get_num_threads()
@@ -76,15 +91,17 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
     try:
         for B in batch_sizes:
             scene = default_scene(B, device=device)
+            obstacles = polygon_obstacles(random_walls(B, walls).to(device)) if walls else None
             p = scene["position"]
             v = torch.zeros_like(p)
             n = p.shape[1]
 
-            def step(p, v, scene=scene):
+            def step(p, v, scene=scene, obstacles=obstacles):
                 pv = preferred_velocity(p, scene["goal"], scene["v_pref"], time_step)
                 v = orca_velocities(p, v, pv, scene["radius"], scene["v_pref"], time_step=time_step,
                                     neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0,
-                                    static=scene["static"], compile=compile)
+                                    static=scene["static"], compile=compile, obstacles=obstacles,
+                                    time_horizon_obst=5.0 if walls else None)
                 return p + v * time_step, v
 
             for _ in range(warmup):
@@ -100,7 +117,8 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
                     torch.cuda.synchronize(p.device)
                 best = min(best, time.perf_counter() - t0)
             records.append({"name": "orca_agent_steps_per_s", "batch": B, "value": B * n * steps / best,
-                            "unit": "agent-steps/s", "device": str(device), "compiled": compile})
+                            "unit": "agent-steps/s", "device": str(device), "compiled": compile,
+                            **({"walls": walls} if walls else {})})
     finally:
         if threads is not None:
             torch.set_num_threads(old_threads)
@@ -161,5 +179,9 @@ def benchmark_rvo2(scenes: int = 16, steps: int = 20, *, warmup: int = 3, time_s
 
 
 if __name__ == "__main__":
-    for rec in benchmark_orca(repeats=3):
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--walls", type=int, default=0, help="random 3 m x 1 m walls per scene")
+    for rec in benchmark_orca(repeats=3, walls=parser.parse_args().walls):
         print(f"{rec['name']} B={rec['batch']:5d} {rec['value']:12.0f} {rec['unit']} ({rec['device']})")

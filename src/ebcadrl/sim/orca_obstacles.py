@@ -36,7 +36,8 @@ from torch import Tensor
 
 __all__ = ["ObstacleSet", "polygon_obstacles", "obstacle_lines"]
 
-_EPS = np.float32(1e-5)  # RVO_EPSILON
+_EPS = np.float32(1e-5)  # RVO_EPSILON, for the host-side (numpy float32) preprocessing
+_EPS_T = 1e-5  # the same against float32 tensors (a Python float compared with them is taken as 1e-5f)
 _F = np.float32
 
 
@@ -532,8 +533,8 @@ def _cover(lx, ly, ldx, ldy, has, ax, ay, bx, by, rad, inv_t, trim: bool):
             kept[0] = has[0]
             continue
         px, py, dx, dy = lx[:k], ly[:k], ldx[:k], ldy[:k]
-        c1 = (_det(inv_t * ax[k] - px, inv_t * ay[k] - py, dx, dy) - rt) >= -_EPS.item()
-        c2 = (_det(inv_t * bx[k] - px, inv_t * by[k] - py, dx, dy) - rt) >= -_EPS.item()
+        c1 = (_det(inv_t * ax[k] - px, inv_t * ay[k] - py, dx, dy) - rt) >= -_EPS_T
+        c2 = (_det(inv_t * bx[k] - px, inv_t * by[k] - py, dx, dy) - rt) >= -_EPS_T
         covered = (c1 & c2 & kept[:k]).any(0)
         kept[k] = has[k] & ~covered
     # pack: the n-th kept line of a row goes to slot n (RVO2's orcaLines_ has no gaps)
