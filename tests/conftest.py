@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
+import ebcadrl.sim.orca as orca_mod
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 
 torch.set_num_threads(1)
@@ -46,3 +47,21 @@ def wandb_local_dirs(tmp_path_factory) -> None:
     dirs = (("WANDB_DATA_DIR", "data"), ("WANDB_CACHE_DIR", "cache"), ("WANDB_CONFIG_DIR", "config"))
     for var, sub in dirs:
         os.environ.setdefault(var, str(root / sub))
+
+
+# ORCA's solver has three code paths that must give the same bits: LP1 solved up front for all rows
+# ("dense", small problems), LP1 solved lazily on gathered rows ("lazy", large problems on the CPU) and
+# the sync-free masked path used on accelerators ("device").
+ORCA_MODES = ["dense", "lazy", "device"]
+
+
+@pytest.fixture(params=ORCA_MODES)
+def mode(request, monkeypatch):
+    """Runs a test once per ORCA code path (``ORCA_MODES``)."""
+    if request.param == "dense":
+        monkeypatch.setattr(orca_mod, "_LAZY_MIN", 1 << 60)
+    elif request.param == "lazy":
+        monkeypatch.setattr(orca_mod, "_LAZY_MIN", 0)
+    else:
+        monkeypatch.setattr(orca_mod, "_HOST_DEVICES", ())
+    return request.param

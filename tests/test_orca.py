@@ -17,23 +17,6 @@ from ebcadrl.sim.orca_bench import benchmark_orca, default_scene
 FREE_SCENARIOS = ["head_on_2", "crossing_4", "circle_12", "square_crossing_24", "square_crossing_24_static_3",
                   "overlap_4"]
 
-# The solver has three code paths that must give the same bits: LP1 solved up front for all rows ("dense",
-# small problems), LP1 solved lazily on gathered rows ("lazy", large problems on the CPU) and the sync-free
-# masked path used on accelerators ("device").
-MODES = ["dense", "lazy", "device"]
-
-
-@pytest.fixture(params=MODES)
-def mode(request, monkeypatch):
-    if request.param == "dense":
-        monkeypatch.setattr(orca_mod, "_LAZY_MIN", 1 << 60)
-    elif request.param == "lazy":
-        monkeypatch.setattr(orca_mod, "_LAZY_MIN", 0)
-    else:
-        monkeypatch.setattr(orca_mod, "_HOST_DEVICES", ())
-    return request.param
-
-
 def _load(folder, name):
     path = folder / f"{name}.json"
     if not path.is_file():

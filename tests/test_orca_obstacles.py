@@ -17,18 +17,6 @@ import ebcadrl.sim.orca as orca_mod
 from ebcadrl.sim.orca import ObstacleSet, orca_velocities, polygon_obstacles, preferred_velocity
 
 DT = 0.25
-MODES = ["dense", "lazy", "device"]  # as in test_orca.py: LP1 up front, LP1 on gathered rows, masked
-
-
-@pytest.fixture(params=MODES)
-def mode(request, monkeypatch):
-    if request.param == "dense":
-        monkeypatch.setattr(orca_mod, "_LAZY_MIN", 1 << 60)
-    elif request.param == "lazy":
-        monkeypatch.setattr(orca_mod, "_LAZY_MIN", 0)
-    else:
-        monkeypatch.setattr(orca_mod, "_HOST_DEVICES", ())
-    return request.param
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
@@ -342,3 +342,15 @@ def to_objects(cfg: DictConfig | Config) -> Config:
     check_known_keys(cfg)
     obj: Any = OmegaConf.to_object(cfg)
     return obj
+
+
+def flatten(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted keys → leaf values of a nested config mapping (``{"a": {"b": 1}}`` → ``{"a.b": 1}``, the
+    names Hydra overrides and W&B's config use; lists are leaves)."""
+    out: dict[str, Any] = {}
+    for key, value in node.items():
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out

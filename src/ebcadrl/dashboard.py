@@ -21,11 +21,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ebcadrl.config import flatten
 from ebcadrl.training.wandb_run import VIDEO_KEY
 from ebcadrl.wandb_offline import OfflineRun, offline_runs
 
@@ -49,17 +50,6 @@ def _workspaces():
 
 
 # ------------------------------------------------------------------------------------------ the runs
-def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"a": {"b": 1}}`` → ``{"a.b": 1}`` (how W&B names nested config keys)."""
-    flat: dict[str, Any] = {}
-    for key, value in config.items():
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
-
-
 @dataclass
 class RunKeys:
     """What a set of runs logs: ``history`` and ``summary`` keys, ``config`` keys, the ``swept``

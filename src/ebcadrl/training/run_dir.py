@@ -24,7 +24,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from ebcadrl.config import Config
+from ebcadrl.config import Config, flatten
 from ebcadrl.training.checkpoint import write_text_atomic
 
 log = logging.getLogger(__name__)
@@ -66,17 +66,6 @@ def holds_run(run_dir: Path) -> bool:
     ckpts = run_dir / "checkpoints"
     return ((run_dir / "config.yaml").is_file() or (run_dir / "metrics").is_dir()
             or (ckpts.is_dir() and any(ckpts.iterdir())))
-
-
-def flatten(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Dotted keys → leaf values of a nested mapping (lists are leaves)."""
-    out: dict[str, Any] = {}
-    for key, value in node.items():
-        if isinstance(value, Mapping):
-            out.update(flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def as_settings(dcfg: DictConfig) -> dict[str, Any]:
