@@ -22,6 +22,7 @@ from ebcadrl.dashboard import (
     sweep_view,
     view_spec,
 )
+from ebcadrl.evaluate import log_key_prefix
 from ebcadrl.training.wandb_run import hydra_metadata, run_identity, step_key, summary_op
 from ebcadrl.wandb_offline import OfflineRun, offline_runs
 from test_sweeps import multirun
@@ -108,8 +109,13 @@ def test_smoke_run_logs_axes_summary_config_media_table_and_model(tmp_path):
     assert len(runs) == 2 and {r.run_id for r in runs} == {run.run_id}  # re-attached, no new run
     evaluation = next(r for r in runs if r.path != run.path)
     assert evaluation.group == "eb_cadrl" and evaluation.name == run.name
-    assert [row["test/step"] for row in evaluation.rows_with("test/SR")] == [int(val[best]["episode"])]
-    assert evaluation.summary["test/episodes"] == 3 and evaluation.summary["test/episode_table"]["nrows"] == 3
+    # a 3-episode evaluation is not the run's test: its keys carry its folder's name (eval/test-episodes=3)
+    key = log_key_prefix(tmp_path / "eval" / "test-episodes=3")
+    assert key == "test-episodes_3"
+    assert [row[f"{key}/step"] for row in evaluation.rows_with(f"{key}/SR")] == [int(val[best]["episode"])]
+    assert evaluation.summary[f"{key}/episodes"] == 3
+    assert evaluation.summary[f"{key}/episode_table"]["nrows"] == 3
+    assert "test/SR" not in evaluation.summary
 
 
 @pytest.fixture(scope="module")
