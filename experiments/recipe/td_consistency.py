@@ -6,7 +6,8 @@ starts from at small ε), and reports, per kind of step, the mean and spread of 
 says), plus the Monte-Carlo return of each episode against V(s_0). A network that is a fixed point of
 the RL loop's labels has δ ≈ 0 everywhere; a systematic δ is where the loop will pull it.
 
-    python experiments/recipe/td_consistency.py --weights ../shared/reference/ebcadrl/eb-cadrl_rl_model_val_state_dict.pt
+    python experiments/recipe/td_consistency.py \
+        --weights data/reference/ebcadrl/eb-cadrl_rl_model_val_state_dict.pt
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from ebcadrl.config import register_configs, to_objects
+from ebcadrl.config import CONF_DIR, register_configs, to_objects
 from ebcadrl.objectives.v_learning import discounted_returns
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.sim.reward import Outcome
@@ -26,12 +27,11 @@ from ebcadrl.training.builders import discount_of, make_env, make_lookahead, mak
 from ebcadrl.training.episodes import run_episodes
 from ebcadrl.training.imitation import transitions_from_step
 
-CONF = Path(__file__).resolve().parents[2] / "conf"
-
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--weights", required=True)
+    p.add_argument("--experiment", default="eb_cadrl", help="the method preset (its reward and network)")
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--num-envs", type=int, default=50)
     p.add_argument("--seed", type=int, default=12345, help="training-split seed of the scenes")
@@ -42,8 +42,9 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     register_configs()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        dcfg = compose("config", overrides=["+experiment=eb_cadrl", f"model.init_from={args.weights}",
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        dcfg = compose("config", overrides=[f"+experiment={args.experiment}",
+                                            f"model.init_from={args.weights}",
                                             *args.override])
     cfg = to_objects(dcfg)
     mode = "velocity" if args.policy == "orca" else "discrete"
