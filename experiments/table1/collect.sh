@@ -3,13 +3,16 @@
 # overrides, metrics, test episodes and the weights of best.pt / imitation.pt; a job that has not
 # finished its test also keeps checkpoints/portable.pt, so that it continues on another machine:
 #   cp -rn experiments/table1/runs/. multirun/table1/ && bash experiments/table1/run.sh
-# usage: experiments/table1/collect.sh [sweep dir, default multirun/table1]
+# usage: experiments/table1/collect.sh [sweep dir, default multirun/table1] [--finished]
+#   --finished: only the jobs that have finished their test (no portable checkpoints)
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 sweep=${1:-multirun/table1}
+only_finished=${2:-}
 for job in "$sweep"/*/*/; do
   job=${job%/}
   [ -f "$job/config.yaml" ] || continue
+  [ "$only_finished" = "--finished" ] && [ ! -f "$job/eval/test/metrics.json" ] && continue
   dst="$here/runs/$(basename "$(dirname "$job")")/$(basename "$job")"
   rm -rf "$dst"
   if [ -f "$job/eval/test/metrics.json" ]; then
