@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from ebcadrl.policy.actions import holonomic_actions, holonomic_speed_fractions
+from ebcadrl.sim.actions import holonomic_actions, holonomic_speed_fractions
 
 
 def _speed(j: int, v_pref: float, num_speeds: int = 5) -> float:

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from ebcadrl.policy.actions import holonomic_actions
+from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
 from ebcadrl.sim.env import CrowdNavEnv, EnvConfig, OrcaConfig
 from ebcadrl.sim.reward import Outcome, RewardConfig

@@ -15,8 +15,8 @@ from torchrl.modules import EGreedyModule
 
 from ebcadrl.models import SARL, load_release_checkpoint, robot_centric_features
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
-from ebcadrl.policy.actions import holonomic_actions
 from ebcadrl.policy.lookahead import OneStepLookahead
+from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
 from ebcadrl.sim.reward import Outcome, RewardFunction, eb_cadrl_reward
 from ebcadrl.sim.transition import score_observation_moves

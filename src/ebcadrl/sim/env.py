@@ -14,7 +14,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ebcadrl.policy.actions import holonomic_actions
+from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, EntitiesConfig, RobotConfig
 from ebcadrl.sim.orca import orca_velocities, preferred_velocity
 from ebcadrl.sim.reward import Outcome, RewardConfig, RewardFunction, validate_reward
