@@ -297,10 +297,8 @@ def test_cuda_without_cuda_is_a_clear_error(capsys):
 def test_allocator_thresholds_apply_on_glibc(monkeypatch):
     import platform
 
-    from ebcadrl.allocator import tune_allocator
-
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         pytest.skip("mallopt thresholds are glibc-specific")
-    assert tune_allocator() is True
+    assert runtime.tune_allocator() is True
     monkeypatch.setenv("EBCADRL_NO_MALLOPT", "1")
-    assert tune_allocator() is False
+    assert runtime.tune_allocator() is False

@@ -16,6 +16,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from ebcadrl.config import CONF_DIR, MAX_SEED, check_presets, register_configs, to_objects, validate_config
+from ebcadrl.runtime import resolve_device
 from ebcadrl.sim.scenarios import SPLIT_OFFSETS
 from ebcadrl.train import run
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
@@ -249,7 +250,5 @@ def test_cuda_without_cuda_is_refused_before_the_run_dir_is_touched(tmp_path):
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "trainer.device='cuda' but CUDA is not available" in proc.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "run" / "config.yaml").exists()
-    from ebcadrl.training.builders import resolve_device
-
     with pytest.raises(ValueError, match="trainer.device must be auto, cpu, cuda or cuda:N"):
         resolve_device("gpu")

@@ -19,6 +19,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigKeyError, ValidationError
 
+from ebcadrl import runtime
 from ebcadrl.config import CONF_DIR, register_configs, to_objects, validate_config
 from ebcadrl.evaluate import main as evaluate_main
 from ebcadrl.train import run
@@ -210,20 +211,18 @@ def test_bad_configuration_names_the_key(overrides, error, match):
 
 
 def test_threads_beyond_the_usable_cores_are_warned_about(monkeypatch):
-    from ebcadrl.training import builders
-
-    monkeypatch.setattr(builders, "usable_cores", lambda: 2)
+    monkeypatch.setattr(runtime, "usable_cores", lambda: 2)
     old = torch.get_num_threads()
     try:
         with pytest.warns(UserWarning, match=r"trainer.threads=3 exceeds the 2 CPU cores"):
-            builders.configure_torch(compose_cfg("+experiment=smoke", "trainer.threads=3"))
+            runtime.configure_torch(3, seed=0)
         assert torch.get_num_threads() == 3  # a warning, not a refusal: the user asked for it
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            builders.configure_torch(compose_cfg("+experiment=smoke", "trainer.threads=2"))
+            runtime.configure_torch(2, seed=0)
         assert torch.get_num_threads() == 2
         with pytest.raises(ValueError, match="trainer.threads must be >= 1"):
-            builders.configure_torch(compose_cfg("+experiment=smoke", "trainer.threads=0"))
+            runtime.configure_torch(0, seed=0)
     finally:
         torch.set_num_threads(old)
 

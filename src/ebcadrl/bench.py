@@ -43,13 +43,12 @@ from pathlib import Path
 
 import torch
 
-from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import Config
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.features import state_chunks
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.models.sarl import SARL
-from ebcadrl.runtime import bfloat16_unsupported, choose_precision
+from ebcadrl.runtime import bfloat16_unsupported, choose_precision, tune_allocator
 from ebcadrl.sim.orca_bench import benchmark_orca, benchmark_rvo2, rvo2_unavailable
 from ebcadrl.training.builders import build_trainer, discount_of, make_env, make_lookahead, make_value_network
 from ebcadrl.training.checkpoint import write_text_atomic
@@ -951,7 +950,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as err:
         parser.error(str(err))
     old_threads = torch.get_num_threads()
-    tune_allocator()  # as every entry point does (ebcadrl.allocator)
+    tune_allocator()  # as every entry point does (runtime.configure_torch)
     torch.set_num_threads(opts.threads)
     torch.manual_seed(0)
     sections = SECTIONS if args.section == "all" else (args.section,)

@@ -67,15 +67,13 @@ from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.release import load_value_network_weights
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.report import EVAL_PRINT_METRICS, format_value
-from ebcadrl.runtime import choose_precision, cpu_model
+from ebcadrl.runtime import choose_precision, configure_torch, cpu_model, resolve_device
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.builders import (
-    configure_torch,
     discount_of,
     make_env,
     make_lookahead,
     make_value_network,
-    resolve_device,
     resolve_precisions,
 )
 from ebcadrl.training.checkpoint import load_checkpoint
@@ -560,7 +558,7 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
     batch = parse_int("batch", options["batch"]) if options["batch"] else cfg.trainer.eval_num_envs
     batch = min(batch, episodes)
     device = resolve_device(options["device"] or cfg.trainer.device)
-    configure_torch(cfg)
+    configure_torch(cfg.trainer.threads, cfg.seed)
     precisions = resolve_precisions(cfg, device)
     result = evaluate_source(source, split=split, episodes=episodes, batch=batch, device=device,
                              progress=parse_bool("progress", options["progress"]))

@@ -342,7 +342,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     # Imported here: the trainer imports this module for its validation videos, and the builders import
     # the trainer.
     from ebcadrl.evaluate import parse_float, parse_int, resolve_source, split_arguments
-    from ebcadrl.training.builders import configure_torch, make_env, resolve_device, resolve_precisions
+    from ebcadrl.runtime import configure_torch, resolve_device
+    from ebcadrl.training.builders import make_env, resolve_precisions
 
     options, overrides = split_arguments(sys.argv[1:] if argv is None else argv, RENDER_OPTIONS)
     split, fmt = options["split"], options["format"]
@@ -353,7 +354,7 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     scene = parse_int("seed", options["seed"], minimum=0)
     source = resolve_source(options, overrides)
     cfg = source.cfg
-    configure_torch(cfg)
+    configure_torch(cfg.trainer.threads, cfg.seed)
     device = resolve_device(options["device"] or cfg.trainer.device)
     resolve_precisions(cfg, device)
     env = make_env(cfg, split=split, num_envs=1, device=device, action_mode=source.action_mode)

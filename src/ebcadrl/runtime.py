@@ -1,13 +1,22 @@
-"""What this machine computes well: the CPU's name and flags, and the precision ``auto`` picks.
+"""What this machine computes well and how this process uses it: the CPU's name and flags, the
+precision ``auto`` picks, the device, the threads and the allocator's thresholds.
 
 bfloat16 pays only where the hardware computes it natively: on a CPU with AMX or AVX512-BF16, or a
 CUDA device that supports it. Elsewhere PyTorch emulates it, many times slower than float32, so
 ``precision: auto`` (``policy.precision``, ``algo.precision``) takes float32 there.
+
+The batched simulator allocates and frees many mid-sized temporaries per step. glibc's default
+thresholds hand such blocks back to the kernel (``munmap``/trim) and fault them in again on the next
+step: at B = 256 that was ~1100 page faults per ORCA step. ``tune_allocator`` raises the mmap and
+trim thresholds to keep them in the heap (as ``MALLOC_MMAP_THRESHOLD_``/``MALLOC_TRIM_THRESHOLD_`` do).
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import functools
+import os
 import platform
 import time
 import warnings
@@ -18,6 +27,10 @@ import torch
 
 PRECISIONS = ("auto", "float32", "bfloat16")
 NATIVE_BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+_MMAP_THRESHOLD = 32 * 1024 * 1024  # glibc's maximum on 64-bit
+_TRIM_THRESHOLD = 1024 * 1024 * 1024
 
 
 @functools.cache
@@ -118,3 +131,62 @@ def emulated_slowdown(n: int = 256, repeats: int = 5) -> float:
             best = min(best, time.perf_counter() - start)
         times[dtype] = best
     return times[torch.bfloat16] / times[torch.float32]
+
+
+# ------------------------------------------------------------------------------ device, threads, allocator
+def resolve_device(name: str) -> torch.device:
+    """``trainer.device``: ``auto`` picks CUDA when present, else the named device."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"trainer.device={name!r} but CUDA is not available here: use trainer.device=auto "
+                         "or cpu")
+    count = torch.cuda.device_count() if device.type == "cuda" else 0
+    if device.type == "cuda" and device.index is not None and device.index >= count:
+        raise ValueError(f"trainer.device={name!r} but this machine has {count} CUDA devices")
+    return device
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def configure_torch(threads: int, seed: int) -> None:
+    """Threads, seed (``trainer.threads``, ``seed``) and allocator thresholds for this process.
+
+    More threads than usable cores only makes them wait for each other, so that is warned about."""
+    if threads < 1:
+        raise ValueError(f"trainer.threads must be >= 1, got {threads}")
+    cores = usable_cores()
+    if threads > cores:
+        warnings.warn(f"trainer.threads={threads} exceeds the {cores} CPU cores this process may use: "
+                      "the threads will contend for them and run slower than one per core", stacklevel=2)
+    tune_allocator()
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+
+
+def tune_allocator() -> bool:
+    """Raise glibc's mmap/trim thresholds for this process (module docstring); returns whether it
+    applied (False on non-glibc platforms, or when ``EBCADRL_NO_MALLOPT`` is set)."""
+    if os.environ.get("EBCADRL_NO_MALLOPT"):
+        return False
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    ok = mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD) == 1
+    return bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD) == 1 and ok)

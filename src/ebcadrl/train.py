@@ -19,7 +19,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from ebcadrl.config import CONF_DIR, Config, check_presets, register_configs, to_objects, validate_config
-from ebcadrl.training.builders import build_trainer, configure_torch, resolve_device
+from ebcadrl.runtime import configure_torch, resolve_device
+from ebcadrl.training.builders import build_trainer
 from ebcadrl.training.checkpoint import CheckpointError
 from ebcadrl.training.loggers import close_logger
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
@@ -38,7 +39,7 @@ def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
     the job's overrides and config-group choices (``wandb_run.hydra_metadata``), for the W&B run.
 
     The best validation WS is NaN when the job never validated (``trainer.val_episodes=0``)."""
-    configure_torch(cfg)
+    configure_torch(cfg.trainer.threads, cfg.seed)
     trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group, hydra=hydra)
     try:
         summary = trainer.run()

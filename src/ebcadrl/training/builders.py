@@ -5,8 +5,6 @@ from __future__ import annotations
 import functools
 import json
 import logging
-import os
-import warnings
 from dataclasses import asdict
 from pathlib import Path
 
@@ -16,14 +14,13 @@ from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffe
 from torchrl.envs import EnvBase, ParallelEnv
 from torchrl.modules import EGreedyModule
 
-from ebcadrl.allocator import tune_allocator
 from ebcadrl.config import DEMO_SEED_OFFSET, Config, validate_config
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork, frozen_kernel
 from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
-from ebcadrl.runtime import choose_precision, cpu_model
+from ebcadrl.runtime import choose_precision, cpu_model, resolve_device
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.checkpoint import write_text_atomic
 from ebcadrl.training.loggers import make_logger, read_run_id, write_run_id
@@ -31,48 +28,6 @@ from ebcadrl.training.trainer import Trainer
 from ebcadrl.training.wandb_run import run_identity
 
 log = logging.getLogger(__name__)
-
-
-def resolve_device(name: str) -> torch.device:
-    """``trainer.device``: ``auto`` picks CUDA when present, else the named device."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}") from None
-    if device.type not in ("cpu", "cuda"):
-        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}")
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"trainer.device={name!r} but CUDA is not available here: use trainer.device=auto "
-                         "or cpu")
-    count = torch.cuda.device_count() if device.type == "cuda" else 0
-    if device.type == "cuda" and device.index is not None and device.index >= count:
-        raise ValueError(f"trainer.device={name!r} but this machine has {count} CUDA devices")
-    return device
-
-
-def usable_cores() -> int:
-    """CPU cores this process may run on (its affinity mask where the OS has one)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
-
-
-def configure_torch(cfg: Config) -> None:
-    """Threads, seed (``trainer.threads``, ``seed``) and allocator thresholds for this process.
-
-    More threads than usable cores only makes them wait for each other, so that is warned about."""
-    threads = cfg.trainer.threads
-    if threads < 1:
-        raise ValueError(f"trainer.threads must be >= 1, got {threads}")
-    cores = usable_cores()
-    if threads > cores:
-        warnings.warn(f"trainer.threads={threads} exceeds the {cores} CPU cores this process may use: "
-                      "the threads will contend for them and run slower than one per core", stacklevel=2)
-    tune_allocator()
-    torch.set_num_threads(threads)
-    torch.manual_seed(cfg.seed)
 
 
 def resolve_precisions(cfg: Config, device: torch.device) -> dict[str, dict[str, str]]:
