@@ -13,7 +13,9 @@ from PIL import Image
 
 from ebcadrl.config import Config
 from ebcadrl.metrics import EpisodeRecord, summarize, write_episodes_csv
-from ebcadrl.report import build_report, find_runs, main
+from ebcadrl.report.build import build_report
+from ebcadrl.report.cli import main
+from ebcadrl.report.runs import find_runs
 from ebcadrl.sim.entities import TYPE_NAMES
 
 PAPER_ROWS = ["SR", "CR", "CR(A)", "CR(B)", "CR(C)", "CR(O)", "Time", "DD(A)", "DD(B)", "DD(C)"]

@@ -62,11 +62,11 @@ from ebcadrl.config import (
     to_objects,
     validate_config,
 )
+from ebcadrl.metric_labels import EVAL_PRINT_METRICS, format_value
 from ebcadrl.metrics import EpisodeRecord, write_episodes_csv
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.release import load_value_network_weights
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
-from ebcadrl.report import EVAL_PRINT_METRICS, format_value
 from ebcadrl.runtime import choose_precision, configure_torch, cpu_model, resolve_device
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.builders import (

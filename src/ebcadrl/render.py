@@ -29,7 +29,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from ebcadrl.report import method_label
+from ebcadrl.metric_labels import method_label
 from ebcadrl.sim.entities import TYPE_NAMES, EntityType
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.sim.reward import Outcome

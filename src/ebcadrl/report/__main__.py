@@ -1,0 +1,5 @@
+"""``python -m ebcadrl.report``."""
+
+from ebcadrl.report.cli import cli
+
+cli()

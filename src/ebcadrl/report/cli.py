@@ -1,0 +1,35 @@
+"""``python -m ebcadrl.report`` and ``ebcadrl-report``: the command line of the report (the package
+docstring says what it writes)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import ebcadrl.report
+from ebcadrl.report.build import build_report
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """The command line (see the package docstring); returns the ``report.md`` written."""
+    summary = ebcadrl.report.__doc__.split("\n")[0]
+    parser = argparse.ArgumentParser(prog="python -m ebcadrl.report", description=summary)
+    parser.add_argument("paths", nargs="+", help="run folders or folders to search (e.g. a multirun dir)")
+    parser.add_argument("--out", default=None, help="output folder (default: <dir>/report or outputs/report)")
+    args = parser.parse_args(argv)
+    report = build_report(args.paths, args.out)
+    print(report.read_text())
+    print(f"wrote {report.parent}/ (report.md, table1, ablation, figures)")
+    return report
+
+
+def cli() -> None:
+    """The console script ``ebcadrl-report`` (and ``python -m ebcadrl.report``): a bad argument exits with
+    one line."""
+    try:
+        main()
+    except ValueError as err:
+        sys.exit(f"ebcadrl.report: {err}")
+
