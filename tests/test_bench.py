@@ -15,19 +15,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from ebcadrl import bench, runtime
-from ebcadrl.bench import (
-    bench_lookahead,
-    build_parser,
-    lookahead_variants,
-    main,
-    options_from_args,
-    sarl_flops,
-    sarl_layer_shapes,
-    schedule_epsilons,
-    train_config,
-    whole_run_record,
-)
+from ebcadrl import runtime
+from ebcadrl.bench import sim as bench_sim
+from ebcadrl.bench.cli import build_parser, main, options_from_args
+from ebcadrl.bench.lookahead import bench_lookahead, lookahead_variants, sarl_flops, sarl_layer_shapes
+from ebcadrl.bench.train import schedule_epsilons, train_config, whole_run_record
 from ebcadrl.config import Config
 from ebcadrl.models import SARL
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
@@ -92,7 +84,7 @@ def test_sim_quick_as_module(tmp_path):
 
 
 def test_sim_without_pyrvo_says_so_and_reports_no_ratio(tmp_path, monkeypatch):
-    monkeypatch.setattr(bench, "rvo2_unavailable", lambda: "pyrvo is not installed")
+    monkeypatch.setattr(bench_sim, "rvo2_unavailable", lambda: "pyrvo is not installed")
     records = run_main(tmp_path, "sim", "--quick", "--batches", "1")
     (rvo2,) = [r for r in records if r["name"] == "rvo2_agent_steps_per_s"]
     assert rvo2["missing"] == "pyrvo is not installed" and math.isnan(rvo2["value"])

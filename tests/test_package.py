@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -37,8 +38,8 @@ def test_the_wheel_holds_the_configs_the_kernel_source_and_the_console_scripts(i
     assert "ebcadrl/models/kernels/sarl_amx.c" in names
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     scripts = zipfile.ZipFile(wheel).read(entry_points).decode()
-    for name in ("train", "evaluate", "render", "report", "bench", "dashboard"):
-        assert f"ebcadrl-{name} = ebcadrl.{name}:" in scripts
+    for name in ("train", "evaluate", "render", "report", "bench", "dashboard"):  # a module or a package's
+        assert re.search(rf"^ebcadrl-{name} = ebcadrl\.{name}[.:]", scripts, re.MULTILINE), scripts
 
 
 def test_the_installed_package_trains_outside_the_checkout(installed, tmp_path):

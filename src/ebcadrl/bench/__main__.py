@@ -1,0 +1,5 @@
+"""``python -m ebcadrl.bench``."""
+
+from ebcadrl.bench.cli import cli
+
+cli()

@@ -1,0 +1,206 @@
+"""``bench lookahead``: ``OneStepLookahead`` decisions/s with the paper-size network, its GFLOP/s and a
+plain ``torch.mm`` roof over the same layer shapes."""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable, Sequence
+
+import torch
+
+from ebcadrl.bench.options import PRECISIONS, BenchOptions
+from ebcadrl.bench.timing import progress, record, sync, time_rates
+from ebcadrl.config import Config
+from ebcadrl.models.compiled import FrozenValueNetwork
+from ebcadrl.models.features import state_chunks
+from ebcadrl.models.kernels.sarl_amx import amx_unavailable
+from ebcadrl.models.sarl import SARL
+from ebcadrl.runtime import bfloat16_unsupported
+from ebcadrl.training.builders import make_env, make_lookahead, make_value_network
+
+
+def sarl_layer_shapes(net: SARL, states: int, entities: int) -> list[tuple[int, int, int]]:
+    """The matrix products of ``net`` on ``states`` joint states of ``entities`` slots, as
+    ``(rows, in, out)`` triples in the order the forward pass runs them, chunked as ``SARL.forward``
+    chunks its input (``chunk_rows`` entity rows per chunk, whole joint states).
+
+    Per chunk of ``e`` states (``e·N`` entity rows): φ_g (mlp1), ψ_α's first layer on g_i and (with the
+    global state) once per state on g_m, ψ_α's other layers, ψ_h (mlp2) but its last layer, which
+    runs once per state on the attention-weighted sum; then f_v (mlp3) once on all states. Absent
+    entity slots are computed like present ones, so they count.
+    """
+    chunks = [c.stop - c.start for c in state_chunks(states, net.chunk_rows, entities)]
+    g_dim = net.mlp1[-1].out_features
+    a0 = net.attention[0]
+    shapes: list[tuple[int, int, int]] = []
+    for e in chunks:
+        rows = e * entities
+        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp1]
+        shapes.append((rows, g_dim, a0.out_features))
+        if net.with_global_state:
+            shapes.append((e, g_dim, a0.out_features))
+        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.attention[1:]]
+        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp2[:-1]]
+        shapes.append((e, net.mlp2[-1].in_features, net.mlp2[-1].out_features))
+    shapes += [(states, layer.in_features, layer.out_features) for layer in net.mlp3]
+    return shapes
+
+
+def sarl_flops(net: SARL, states: int, entities: int) -> tuple[int, int]:
+    """FLOPs of ``net`` on ``states`` joint states of ``entities`` slots: ``(matmul, total)``.
+
+    matmul: 2·in·out per row of every Linear (``sarl_layer_shapes``). total adds the pooling products:
+    the masked mean of g_i (2·N·G per state, with the global state) and the attention-weighted sum of
+    ψ_h's last hidden layer (2·N·H per state). Biases, ReLUs, the softmax and the feature construction
+    are not counted. For EB-CADRL (17 → …, paper widths) and N = 27 that is 10.39 + 0.022 MFLOP per
+    joint state.
+    """
+    matmul = sum(2 * r * i * o for r, i, o in sarl_layer_shapes(net, states, entities))
+    g_dim, c_dim = net.mlp1[-1].out_features, net.mlp2[-1].in_features
+    pooling = 2 * entities * c_dim + (2 * entities * g_dim if net.with_global_state else 0)
+    return matmul, matmul + states * pooling
+
+
+def matmul_roof(shapes: Sequence[tuple[int, int, int]], dtype: torch.dtype,
+                device: torch.device) -> tuple[Callable[[], None], int]:
+    """Plain ``torch.mm`` over ``shapes`` (``(rows, in, out)``, run in order) in ``dtype`` on random
+    inputs: what the same matrix products achieve without the network around them. Returns the
+    function that runs them once (under inference mode) and its FLOPs."""
+    gen = torch.Generator().manual_seed(0)
+    xs = {(r, i): torch.randn(r, i, generator=gen).to(device, dtype) for r, i, _ in shapes}
+    ws = {(i, o): (torch.randn(i, o, generator=gen) / math.sqrt(i)).to(device, dtype)
+          for _, i, o in shapes}
+
+    def run() -> None:
+        with torch.inference_mode():
+            for r, i, o in shapes:
+                torch.mm(xs[(r, i)], ws[(i, o)])
+
+    return run, sum(2 * r * i * o for r, i, o in shapes)
+
+
+class ForwardTimer:
+    """Wall time spent inside ``module.forward`` (forward pre-/post-hooks; synchronised on CUDA), to
+    split a measurement into the module's share and the rest. ``remove()`` detaches the hooks."""
+
+    def __init__(self, module: torch.nn.Module, device: torch.device) -> None:
+        self.device, self.seconds, self.calls, self._t0 = device, 0.0, 0, 0.0
+        self._handles = [module.register_forward_pre_hook(self._start),
+                         module.register_forward_hook(self._stop)]
+
+    def zero(self) -> None:
+        """Forget what was timed so far."""
+        self.seconds, self.calls = 0.0, 0
+
+    def _start(self, module, args) -> None:
+        sync(self.device)
+        self._t0 = time.perf_counter()
+
+    def _stop(self, module, args, output) -> None:
+        sync(self.device)
+        self.seconds += time.perf_counter() - self._t0
+        self.calls += 1
+
+    def remove(self) -> None:
+        for handle in self._handles:
+            handle.remove()
+
+
+def bench_lookahead(batch: int, precision: str, opts: BenchOptions, compiled: bool = False,
+                    kernel: str = "inductor") -> list[dict]:
+    """Decisions/s of ``OneStepLookahead`` (one decision: one env's action chosen among the 81) with
+    the paper-size EB-CADRL network on ``batch`` default scenes; the network's FLOP rate over the whole
+    decision (network FLOPs per decision × decisions/s) and inside its own forward calls; the share of
+    the decision time spent in the network (the rest: candidate moves, reward scoring, features); and
+    the ``torch.mm`` roof of the network's layer shapes in ``precision``, timed in repeats alternating
+    with the lookahead's; ``roof_fraction`` is the median over those rounds of each round's fraction.
+    ``compiled``: act with the frozen compiled copy of ``policy.compile`` (``FrozenValueNetwork``)
+    instead of eager autocast, run by ``kernel`` (``inductor`` or, bfloat16 only, ``amx``)."""
+    cfg = Config()
+    cfg.policy.precision = precision
+    env = make_env(cfg, split="train", num_envs=batch, device=opts.device)
+    net = make_value_network(cfg, opts.device).eval()
+    if not isinstance(net, SARL):
+        raise TypeError(f"the lookahead bench expects the SARL/EB-CADRL network, got {type(net).__name__}")
+    acting = FrozenValueNetwork(net, precision, kernel=kernel) if compiled else net
+    lookahead = make_lookahead(cfg, acting, env)
+    td = env.reset()
+    actions, entities = env.actions.shape[0], env.num_entities
+
+    timer, wall = ForwardTimer(acting, opts.device), [0.0]
+
+    def decide() -> None:
+        t0 = time.perf_counter()
+        lookahead(td)
+        sync(opts.device)
+        wall[0] += time.perf_counter() - t0
+
+    def zero() -> None:  # the network's share and FLOP rate cover the timed repeats only
+        timer.zero()
+        wall[0] = 0.0
+
+    states = batch * actions
+    matmul_flops, total_flops = sarl_flops(net, states, entities)
+    per_decision = total_flops / batch
+    roof_run, roof_flops = matmul_roof(sarl_layer_shapes(net, states, entities), getattr(torch, precision),
+                                       opts.device)
+    try:  # the roof's repeats alternate with the lookahead's: both see the same machine
+        (decisions_per_s, info), (roof_calls_per_s, roof_info) = time_rates(
+            [(decide, batch), (roof_run, 1)], opts, before_repeats=zero)
+    finally:
+        timer.remove()
+    achieved = per_decision * decisions_per_s / 1e9
+    roof = roof_flops * roof_calls_per_s / 1e9
+    # the fraction of each round (lookahead repeat, roof repeat right after it), median over the rounds
+    fraction = statistics.median(per_decision * d / (roof_flops * r)
+                                 for d, r in zip(info.pop("rates"), roof_info["rates"], strict=True))
+    shape = {"actions": actions, "entities": entities, "compiled": compiled}
+    if compiled:
+        shape["kernel"] = kernel
+    return [
+        record("lookahead_decisions_per_s", batch, decisions_per_s, "decisions/s", opts, precision,
+               **shape, **info, network_share=timer.seconds / wall[0]),
+        record("lookahead_gflops", batch, achieved, "GFLOP/s", opts, precision, **shape,
+               flops_per_decision=per_decision, matmul_flops_per_decision=matmul_flops / batch,
+               network_gflops=total_flops * timer.calls / timer.seconds / 1e9, roof_gflops=roof,
+               roof_fraction=fraction),
+        record("matmul_roof_gflops", batch, roof, "GFLOP/s", opts, precision, **shape,
+               spread=roof_info["spread"]),
+    ]
+
+
+def lookahead_variants(compile: bool, device: torch.device) -> list[tuple[str, bool, str]]:
+    """``(precision, compiled, kernel)`` of the lookahead section: eager float32 and bfloat16; with
+    ``compile`` also both through Inductor, and on a CPU with AMX bfloat16 through the AMX kernel.
+    Where ``device`` only emulates bfloat16 (many times slower) the bfloat16 variants are skipped,
+    with the reason printed."""
+    precisions = PRECISIONS
+    if (why := bfloat16_unsupported(device)) is not None:
+        precisions = ("float32",)
+        progress("lookahead", f"no bfloat16 variants: {why}")
+    variants = [(p, False, "eager") for p in precisions]
+    if compile:
+        variants += [(p, True, "inductor") for p in precisions]
+        reason = "it runs on the CPU only" if device.type != "cpu" else why or amx_unavailable()
+        if reason is None:
+            variants.append(("bfloat16", True, "amx"))
+        else:
+            progress("lookahead", f"no AMX kernel variant: {reason}")
+    return variants
+
+
+def run_lookahead(opts: BenchOptions) -> list[dict]:
+    """The ``lookahead`` section: each batch size in float32 and bfloat16 autocast (and, with
+    ``--compile``, with the frozen network through Inductor in each precision and through the AMX
+    kernel in bfloat16)."""
+    records = []
+    for precision, compiled, kernel in lookahead_variants(opts.compile, opts.device):
+        for batch in opts.section_batches("lookahead"):
+            recs = bench_lookahead(batch, precision, opts, compiled, kernel)
+            label = f"{precision}{f' {kernel}' if compiled else ''}"
+            progress("lookahead", f"{label} B={batch}: {recs[0]['value']:.3g} decisions/s, "
+                     f"{recs[1]['value']:.3g} GFLOP/s (mm roof {recs[2]['value']:.3g})")
+            records += recs
+    return records

@@ -1,0 +1,107 @@
+"""``bench sim``: RVO2 itself, batched ORCA agent-steps/s and ``CrowdNavEnv`` env-steps/s over B."""
+
+from __future__ import annotations
+
+import functools
+import math
+import statistics
+
+import torch
+
+from ebcadrl.bench.options import BenchOptions
+from ebcadrl.bench.timing import progress, record, time_rate
+from ebcadrl.config import Config
+from ebcadrl.sim.orca_bench import benchmark_orca, benchmark_rvo2, rvo2_unavailable
+from ebcadrl.training.builders import make_env
+
+ORCA_BENCH_AGENTS = 27  # agents per environment of orca_bench.default_scene (24 moving + 3 static)
+
+
+
+def bench_rvo2(opts: BenchOptions) -> dict:
+    """RVO2 itself (``benchmark_rvo2``: ``pyrvo``, one core, ``doStep`` only) on the same 27-entity
+    scene, in this run: the baseline the ORCA records are a ratio to. Without ``pyrvo`` the record
+    holds no value and says why (``missing``)."""
+    why = rvo2_unavailable()
+    if why is not None:
+        return {"name": "rvo2_agent_steps_per_s", "batch": 16, "value": float("nan"), "unit": "agent-steps/s",
+                "device": "cpu", "precision": "float64", "threads": 1, "missing": why}
+    calib = benchmark_rvo2(steps=1, warmup=max(opts.warmup, 1))
+    steps = max(1, math.ceil(opts.target_s * calib["value"] / (16 * ORCA_BENCH_AGENTS)))
+    rates = [benchmark_rvo2(steps=steps, warmup=0)["value"] for _ in range(opts.repeats)]
+    median = statistics.median(rates)
+    return record("rvo2_agent_steps_per_s", 16, median, "agent-steps/s", opts, precision="float64",
+                  calls=steps, repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
+                  threads_used=1)
+
+
+def bench_orca(batch: int, opts: BenchOptions, compile: bool = False, rvo2: float = math.nan) -> dict:
+    """ORCA agent-steps/s (one agent-step: one of the 27 entities advanced by one 0.25 s step) of
+    ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``.
+    ``compile``: with the compiled step (``orca_velocities(compile=True)``); ``rvo2``: RVO2's
+    agent-steps/s measured in this run (``vs_rvo2`` is the ratio; NaN when it was not measured)."""
+    device = str(opts.device)
+    warm = max(opts.warmup, 1)
+    run = functools.partial(benchmark_orca, (batch,), device=device, threads=None, warmup=warm,
+                            compile=compile)
+    calib = run(steps=1)[0]
+    per_step_s = batch * ORCA_BENCH_AGENTS / calib["value"]
+    steps = max(1, math.ceil(opts.target_s / per_step_s))
+    rates = [run(steps=steps)[0]["value"] for _ in range(opts.repeats)]
+    median = statistics.median(rates)
+    return record("orca_agent_steps_per_s", batch, median, "agent-steps/s", opts, calls=steps,
+                  compiled=compile, repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
+                  rvo2=rvo2, vs_rvo2=median / rvo2)
+
+
+def bench_env_step(batch: int, opts: BenchOptions, *, autoreset: bool) -> dict:
+    """Env-steps/s (one env-step: one of ``batch`` scenes advanced by one step) of ``CrowdNavEnv`` on
+    the default 27-entity scene with uniformly random discrete actions.
+
+    ``autoreset=False`` times ``env.step`` alone (finished scenes keep being simulated); ``True`` times
+    ``env.step_and_maybe_reset``, which also samples new scenes for finished rows, as a collector does,
+    and reports ``reset_fraction`` (reset rows per row-step). Both include the oracle preview (the
+    entities' next ORCA step) of every step. ORCA's cost depends on the crowd's state (how many rows
+    need the LP3 fallback), so the two figures also differ by the states they visit.
+    """
+    cfg = Config()
+    env = make_env(cfg, split="train", num_envs=batch, device=opts.device)
+    actions = [env.action_spec.rand() for _ in range(64)]
+    state = {"td": env.reset(), "k": 0, "resets": 0}
+
+    def step() -> None:
+        td = state["td"]
+        td["action"] = actions[state["k"] % len(actions)]
+        state["k"] += 1
+        if autoreset:
+            td, state["td"] = env.step_and_maybe_reset(td)
+            state["resets"] += td["next", "done"]  # a tensor: no host sync inside the timed loop
+        else:
+            state["td"] = env.step(td)["next"]
+
+    rate, info = time_rate(step, batch, opts)
+    if not autoreset:
+        return record("env_steps_per_s", batch, rate, "env-steps/s", opts, entities=env.num_entities, **info)
+    resets = float(torch.as_tensor(state["resets"]).sum())
+    return record("env_steps_autoreset_per_s", batch, rate, "env-steps/s", opts, entities=env.num_entities,
+                  **info, reset_fraction=resets / (state["k"] * batch))
+
+
+def run_sim(opts: BenchOptions) -> list[dict]:
+    """The ``sim`` section: RVO2 itself, then ORCA (as a ratio to it) and env throughput for each batch
+    size."""
+    rvo2 = bench_rvo2(opts)
+    records = [rvo2]
+    if "missing" in rvo2:
+        progress("sim", f"RVO2 not timed: {rvo2['missing']}")
+    else:
+        progress("sim", f"RVO2 (pyrvo, one core): {rvo2['value']:.3g} agent-steps/s")
+    for batch in opts.section_batches("sim"):
+        for compile in (False, True) if opts.compile else (False,):
+            records.append(bench_orca(batch, opts, compile, rvo2=rvo2["value"]))
+            label = "orca (compiled)" if compile else "orca"
+            progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} agent-steps/s")
+        for autoreset, label in ((False, "env.step"), (True, "env.step_and_maybe_reset")):
+            records.append(bench_env_step(batch, opts, autoreset=autoreset))
+            progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} env-steps/s")
+    return records
