@@ -10,10 +10,12 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from ebcadrl.arguments import split_arguments
 from ebcadrl.config import Config, to_objects
-from ebcadrl.evaluate import main, resolve_source, split_arguments
+from ebcadrl.evaluate import main
 from ebcadrl.metrics import CSV_COLUMNS, read_episodes_csv
 from ebcadrl.training.builders import make_value_network
+from ebcadrl.training.policy_sources import resolve_source
 
 # A scene of one entity per type, short episodes, a small SARL: every evaluation here takes < 1 s.
 TINY = {"entities.adult.count": [1, 1], "entities.bicycle.count": [1, 1], "entities.child.count": [1, 1],

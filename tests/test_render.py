@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ebcadrl.evaluate import resolve_source
 from ebcadrl.render import (
     FRAME_DPI,
     FRAME_SIZE_IN,
@@ -21,6 +20,7 @@ from ebcadrl.render import (
 from ebcadrl.training.builders import make_env
 from ebcadrl.training.episodes import run_episodes
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger
+from ebcadrl.training.policy_sources import resolve_source
 from ebcadrl.wandb_offline import offline_runs
 from test_evaluate import TINY_OVERRIDES, make_tiny_run
 

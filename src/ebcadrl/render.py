@@ -29,10 +29,14 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from ebcadrl.arguments import parse_float, parse_int, split_arguments
 from ebcadrl.metric_labels import method_label
+from ebcadrl.runtime import configure_torch, resolve_device
 from ebcadrl.sim.entities import TYPE_NAMES, EntityType
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.sim.reward import Outcome
+from ebcadrl.training.builders import make_env, resolve_precisions
+from ebcadrl.training.policy_sources import resolve_source
 from ebcadrl.training.wandb_run import VIDEO_KEY, log_media
 
 # Per type: colour, centre marker, legend name.
@@ -339,12 +343,6 @@ RENDER_OPTIONS = {
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:
     """The command line (see the module docstring); returns the files written."""
-    # Imported here: the trainer imports this module for its validation videos, and the builders import
-    # the trainer.
-    from ebcadrl.evaluate import parse_float, parse_int, resolve_source, split_arguments
-    from ebcadrl.runtime import configure_torch, resolve_device
-    from ebcadrl.training.builders import make_env, resolve_precisions
-
     options, overrides = split_arguments(sys.argv[1:] if argv is None else argv, RENDER_OPTIONS)
     split, fmt = options["split"], options["format"]
     if split not in ("train", "val", "test"):
