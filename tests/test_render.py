@@ -7,20 +7,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ebcadrl.render import (
-    FRAME_DPI,
-    FRAME_SIZE_IN,
-    SNAPSHOT_DPI,
-    episode_from_steps,
-    log_episode_video,
-    main,
-    record_episode,
-    render_frames,
-)
+from ebcadrl.render import main
 from ebcadrl.training.builders import make_env
 from ebcadrl.training.episodes import run_episodes
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger
 from ebcadrl.training.policy_sources import resolve_source
+from ebcadrl.training.wandb_run import log_episode_video
+from ebcadrl.viz.drawing import FRAME_DPI, FRAME_SIZE_IN, SNAPSHOT_DPI, render_frames
+from ebcadrl.viz.episode import episode_from_steps, record_episode
 from ebcadrl.wandb_offline import offline_runs
 from test_evaluate import TINY_OVERRIDES, make_tiny_run
 

@@ -53,9 +53,12 @@ from ebcadrl.training.wandb_run import (
     BEST_WS,
     TABLE_SUFFIX,
     log_csv_table,
+    log_episode_video,
     log_model,
     update_summary,
 )
+from ebcadrl.viz.drawing import render_frames
+from ebcadrl.viz.episode import record_episode
 
 log = logging.getLogger(__name__)
 TABLE_KEYS = ("SR", "CR", "CR_adult", "CR_bicycle", "CR_child", "CR_obstacle", "Time", "WS")
@@ -358,8 +361,6 @@ class Trainer:
 
     def _log_validation_video(self) -> None:
         """One validation scene (scene 0), played greedily and logged to W&B as a video."""
-        from ebcadrl.render import log_episode_video, record_episode, render_frames  # matplotlib: lazily
-
         if self._video_env is None:
             self._video_env = CrowdNavEnv(
                 self.cfg.env, self.cfg.entities, self.cfg.reward, num_envs=1, split="val", device=self.device

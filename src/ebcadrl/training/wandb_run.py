@@ -10,13 +10,19 @@ logger that is not W&B.
 from __future__ import annotations
 
 import csv
+import io
+import os
+import tempfile
 import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from hydra.core.override_parser.overrides_parser import OverridesParser
+
+from ebcadrl.viz.video import write_mp4
 
 # Config groups whose choice names a preset: they become the run's tags (``+experiment=smoke`` → smoke).
 PRESET_GROUPS = ("experiment", "recipe", "study")
@@ -162,3 +168,23 @@ def log_model(logger: Any, path: str | Path, *, metadata: Mapping[str, Any], ali
     artifact = wandb.Artifact(f"model-{run.id}", type="model", metadata=dict(metadata))
     artifact.add_file(str(path))
     run.log_artifact(artifact, aliases=list(aliases))
+
+
+def log_episode_video(logger, frames: Sequence[np.ndarray], step: int, *, key: str = VIDEO_KEY,
+                      fps: float = 4.0) -> None:
+    """Log ``frames`` (``[H, W, 3]`` uint8) as a W&B video at ``<phase>/step = step`` (the phase of
+    ``key``: ``val/step``, RL episodes); nothing for other loggers.
+
+    The MP4 is encoded here (imageio-ffmpeg), so W&B needs no moviepy."""
+    if not is_wandb(logger) or not frames:
+        return
+    import wandb
+
+    fd, tmp = tempfile.mkstemp(suffix=".mp4")
+    os.close(fd)
+    try:
+        write_mp4(frames, tmp, fps)
+        data = io.BytesIO(Path(tmp).read_bytes())
+    finally:
+        os.unlink(tmp)
+    log_media(logger, key, wandb.Video(data, format="mp4", fps=int(round(fps))), step)
