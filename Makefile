@@ -14,6 +14,7 @@ $(VENV): pyproject.toml
 setup: $(VENV)
 
 test: $(VENV)
+	.venv/bin/lint-imports --no-cache
 	OMP_NUM_THREADS=1 WANDB_MODE=disabled $(PY) -m pytest -q $(ARGS)
 
 test-slow: $(VENV)
@@ -21,6 +22,7 @@ test-slow: $(VENV)
 
 lint: $(VENV)
 	.venv/bin/ruff check src tests
+	.venv/bin/lint-imports --no-cache
 
 bench: $(VENV)
 	$(PY) -m ebcadrl.bench $(ARGS)

@@ -9,6 +9,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from tqdm.auto import tqdm
 
+from ebcadrl.metrics import EpisodeTracker
 from ebcadrl.objectives.v_learning import discounted_returns
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.episodes import run_episodes
@@ -49,8 +50,6 @@ def collect_demonstrations(
 ) -> tuple[TensorDict, list]:
     """Play ``num_episodes`` scenes with the demonstrator; return their transitions ``[M]`` labelled
     with ``value_target [M, 1]`` = Σ_{t≥i} γ̄^(t−i)·r_t (``discount`` = γ̄), and the episode records."""
-    from ebcadrl.metrics import EpisodeTracker
-
     steps: list[TensorDict] = []
     tracker = EpisodeTracker(env.batch_size[0], time_step=env.time_step, discount=discount, device=env.device)
     records: list = []
