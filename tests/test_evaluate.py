@@ -182,7 +182,9 @@ def test_release_network_through_the_amx_kernel(ebcadrl_reference, tmp_path, cap
 def test_log_true_writes_to_the_runs_logger(tmp_path):
     run = make_tiny_run(tmp_path / "run", **{"logger.backend": "csv"})
     main([f"run={run}", "episodes=2", "progress=false", "log=true"])
-    logged = list(run.glob("csv/*/scalars/test/SR.csv"))
+    # a 2-episode evaluation is not the run's test: it logs under its own folder's name
+    assert not list(run.glob("csv/*/scalars/test/SR.csv"))
+    logged = list(run.glob("csv/*/scalars/test-episodes_2/SR.csv"))
     assert len(logged) == 1 and logged[0].read_text().startswith("24,")  # at the checkpoint's episode
 
 
