@@ -194,8 +194,11 @@ def test_output_keys_shapes_and_dtypes(sampled):
     _, td, entities, _, scenario = sampled
     types, static = slot_layout(entities, scenario)
     N = types.numel()
-    assert td.batch_size == torch.Size([B]) and set(td.keys()) == set(KEYS)
-    for key, (shape, dtype) in KEYS.items():
+    # Walls add their rectangles (centre and half sizes, [B, W, 2]).
+    W = scenario.walls.count
+    walls = {"wall_center": ((W, 2), torch.float32), "wall_half_size": ((W, 2), torch.float32)} if W else {}
+    assert td.batch_size == torch.Size([B]) and set(td.keys()) == set(KEYS) | set(walls)
+    for key, (shape, dtype) in {**KEYS, **walls}.items():
         assert td[key].dtype == dtype, key
         assert td[key].shape == (B, *(N if s == "N" else s for s in shape)), key
     assert torch.equal(td["type"], types.expand(B, N)) and torch.equal(td["static"], static.expand(B, N))

@@ -20,7 +20,7 @@ from ebcadrl.models.compiled import FROZEN_KERNELS
 from ebcadrl.models.features import robot_centric_features
 from ebcadrl.runtime import PRECISIONS
 from ebcadrl.sim.reward import Outcome, RewardFunction
-from ebcadrl.sim.transition import score_robot_moves
+from ebcadrl.sim.transition import observation_walls, score_robot_moves
 
 OBSERVATION_KEYS = [
     ("robot", "position"),
@@ -38,6 +38,8 @@ OBSERVATION_KEYS = [
     "time",
     "d_max",
 ]
+# What a scene with walls adds (``CrowdNavEnv``'s observation with ``scenario.walls.count`` > 0).
+WALL_KEYS = [("walls", "center"), ("walls", "half_size"), ("entities", "wall_view")]
 
 
 @dataclass
@@ -103,6 +105,9 @@ def candidate_inputs(
     time_step: float,
     oracle: bool,
     typed_features: bool,
+    wall_center: Tensor | None = None,
+    wall_half_size: Tensor | None = None,
+    wall_view: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """What the value network and the argmax need for every candidate of ``B`` envs and ``A`` actions.
 
@@ -110,6 +115,8 @@ def candidate_inputs(
     entities ``[B, N, 2]`` / ``[B, N]``, ``time``, ``d_max`` ``[B]``; ``actions`` ``[A, 2]`` m/s.
     ``oracle``: the entities move to the observation's preview of their next step; otherwise at their
     current velocity for ``time_step`` s. ``typed_features``: append the entity-type one-hot.
+    Walls (``WALL_KEYS``, optional): ``wall_center``/``wall_half_size`` ``[B, W, 2]`` m and
+    ``wall_view`` ``[B, N]``, scored as ``score_robot_moves`` scores them.
 
     Returns the candidates' reward and outcome ``[B, A]`` (the env's reward function on the move), the
     value network's input for the next joint states ``[B, A, N, F]`` and their ``present`` mask
@@ -135,6 +142,9 @@ def candidate_inputs(
         time=time,
         d_max=d_max,
         time_step=time_step,
+        wall_center=wall_center,
+        wall_half_size=wall_half_size,
+        wall_view=wall_view,
     )
     per_action = (*batch, A, N)
     features = robot_centric_features(
@@ -217,6 +227,7 @@ class OneStepLookahead(TensorDictModuleBase):
             time_step=self.time_step,
             oracle=self.human_model == "oracle",
             typed_features=getattr(self.value_network, "entity_type", True),
+            **observation_walls(td),
         )
 
     def candidate_values(self, td: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:

@@ -3,6 +3,11 @@
 One instance simulates ``B`` independent scenes at once (``batch_size=[B]``); every step runs one
 batched ORCA solve for all entities of all scenes. The observation carries the *oracle preview*: the
 entities' state after the next step, which the one-step lookahead uses for all its candidate actions.
+
+With walls (``scenario.walls.count`` > 0) the crowd avoids their rectangles as RVO2 polygon obstacles
+(``scenario.walls.seen_by_crowd``), the robot collides with the rectangles (type OBSTACLE), and the
+policy sees each wall as a chain of view discs among the entities, which neither ORCA nor the collision
+test counts.
 """
 
 from __future__ import annotations
@@ -17,9 +22,18 @@ from torchrl.envs import EnvBase
 from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, EntitiesConfig, RobotConfig
 from ebcadrl.sim.orca import orca_velocities, preferred_velocity
+from ebcadrl.sim.orca_obstacles import ObstacleSet
 from ebcadrl.sim.reward import Outcome, RewardConfig, RewardFunction, validate_reward
-from ebcadrl.sim.scenarios import ScenarioConfig, sample_scenes, slot_layout, split_seed, validate_scenario
+from ebcadrl.sim.scenarios import (
+    ScenarioConfig,
+    sample_scenes,
+    slot_layout,
+    split_seed,
+    validate_scenario,
+    wall_view_slots,
+)
 from ebcadrl.sim.transition import score_robot_moves
+from ebcadrl.sim.walls import wall_obstacles
 
 ORCA_RADIUS_PAD = 0.01  # RVO2 drivers inflate every radius by 1 cm (CrowdNav's convention)
 SPLITS = ("train", "val", "test")
@@ -32,6 +46,7 @@ class OrcaConfig:
     neighbor_dist: float = 10.0
     max_neighbors: int = 10
     time_horizon: float = 5.0
+    time_horizon_obst: float = 5.0  # s, RVO2's timeHorizonObst for walls (CrowdNav's 5)
     safety_space: float = 0.0
     static_responsibility: str = "full"
     compile: bool = False  # torch.compile the ORCA step: same bits, ~1.9x on one CPU thread, ~1 min to build
@@ -69,6 +84,8 @@ def validate_env(cfg: EnvConfig, prefix: str = "env") -> None:
         raise ValueError(f"{prefix}.orca.max_neighbors must be >= 0, got {o.max_neighbors}")
     if o.time_horizon <= 0:
         raise ValueError(f"{prefix}.orca.time_horizon must be positive, got {o.time_horizon}")
+    if o.time_horizon_obst <= 0:
+        raise ValueError(f"{prefix}.orca.time_horizon_obst must be positive, got {o.time_horizon_obst}")
     if o.safety_space < 0:
         raise ValueError(f"{prefix}.orca.safety_space must be non-negative, got {o.safety_space}")
     if o.static_responsibility not in ("full", "half"):
@@ -89,9 +106,12 @@ def orca_step(
     present: torch.Tensor,
     time_step: float,
     compile: bool | None = None,
+    obstacles: ObstacleSet | None = None,
 ) -> torch.Tensor:
     """``orca_velocities`` with the parameters of ``cfg``; tensors ``[..., N, 2]`` / ``[..., N]``,
-    returns the new velocities ``[..., N, 2]`` (m/s). ``compile``: overrides ``cfg.compile``."""
+    returns the new velocities ``[..., N, 2]`` (m/s). ``compile``: overrides ``cfg.compile``;
+    ``obstacles``: polygon obstacles of the scenes (batch ``[...]``), avoided with
+    ``cfg.time_horizon_obst``."""
     return orca_velocities(
         position,
         velocity,
@@ -105,6 +125,8 @@ def orca_step(
         static=static,
         present=present,
         static_responsibility=cfg.static_responsibility,
+        obstacles=obstacles,
+        time_horizon_obst=None if obstacles is None else cfg.time_horizon_obst,
         compile=cfg.compile if compile is None else compile,
     )
 
@@ -149,6 +171,9 @@ class CrowdNavEnv(EnvBase):
         )
         types, static = slot_layout(entities, cfg.scenario)
         self.num_entities = int(types.numel())
+        self.num_walls = int(cfg.scenario.walls.count)
+        self._wall_view = wall_view_slots(entities, cfg.scenario).to(device)  # [N]
+        self._obstacles: ObstacleSet | None = None  # the crowd's walls, batch [B]
         self.actions = holonomic_actions(float(cfg.robot.v_pref)).to(device)  # [81, 2]
         self._scene_stream_seed = 0
         self._next_scene_id = torch.zeros((), dtype=torch.int64, device=device)
@@ -205,8 +230,13 @@ class CrowdNavEnv(EnvBase):
             shape=(B,),
             device=dev,
         )
+        walls = {}
+        if self.num_walls:
+            crowd["wall_view"] = flag(N)
+            W = self.num_walls
+            walls["walls"] = Composite(center=real(W, 2), half_size=real(W, 2), shape=(B,), device=dev)
         self.observation_spec = Composite(
-            robot=robot, entities=crowd, info=info, time=real(), d_max=real(), shape=(B,), device=dev
+            robot=robot, entities=crowd, info=info, time=real(), d_max=real(), **walls, shape=(B,), device=dev
         )
         if self.action_mode == "discrete":
             self.action_spec = Categorical(self.actions.shape[0], shape=(B,), dtype=torch.int64, device=dev)
@@ -253,19 +283,31 @@ class CrowdNavEnv(EnvBase):
                 f"{self.num_entities}: the checkpoint comes from another entities/env config"
             )
         self._state = state
+        self._obstacles = self._crowd_obstacles(state)
         self._next_scene_id.fill_(int(saved["next_scene_id"]))
         self._scene_stream_seed = int(saved["stream_seed"])
         self._resume_pending = True
 
     # ------------------------------------------------------------- dynamics
-    def _entity_preview(self, s: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """The entities' ORCA step from the state ``s`` (batch ``[b]``): next positions and velocities.
+    def _crowd_obstacles(self, s: TensorDictBase) -> ObstacleSet | None:
+        """The walls of the state ``s`` (batch ``[b]``) as the crowd's polygon obstacles, or None."""
+        if not self.num_walls or not self.cfg.scenario.walls.seen_by_crowd:
+            return None
+        return wall_obstacles(s["wall_center"], s["wall_half_size"])
+
+    def _entity_preview(
+        self, s: TensorDictBase, obstacles: ObstacleSet | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The entities' ORCA step from the state ``s`` (batch ``[b]``, ``obstacles`` its walls):
+        next positions and velocities.
         With ``orca.compile`` only a full batch is compiled: the rows of a partial reset come in every
         count, and each count would compile a graph of its own (the two give the same bits)."""
         o, dt = self.cfg.orca, self.time_step
         compile = o.compile and s.batch_size[0] == self.batch_size[0]
         position, velocity = s["ent_position"], s["ent_velocity"]
         static, present = s["ent_static"], s["ent_present"]
+        if self.num_walls:
+            present = present & ~self._wall_view  # view discs: the walls are obstacles, not agents
         pref = preferred_velocity(position, s["ent_goal"], s["ent_v_pref"], dt)
         pref = torch.where(static.unsqueeze(-1), torch.zeros_like(pref), pref)
         radius = s["ent_radius"] + ORCA_RADIUS_PAD + o.safety_space
@@ -282,12 +324,12 @@ class CrowdNavEnv(EnvBase):
             present = torch.cat([present, torch.ones_like(present[..., :1])], dim=-1)
         new_velocity = orca_step(
             o, position, velocity, pref, radius, max_speed, static=static, present=present, time_step=dt,
-            compile=compile,
+            compile=compile, obstacles=obstacles,
         )[..., : self.num_entities, :]
         return s["ent_position"] + new_velocity * dt, new_velocity
 
-    def _new_state(self, scene_ids: torch.Tensor) -> TensorDict:
-        """Simulator state at t = 0 for the given scenes (batch ``[b]``)."""
+    def _new_state(self, scene_ids: torch.Tensor) -> tuple[TensorDict, ObstacleSet | None]:
+        """Simulator state at t = 0 for the given scenes (batch ``[b]``), and its crowd obstacles."""
         robot_cfg = self.cfg.robot
         scene = sample_scenes(
             scene_ids,
@@ -326,8 +368,11 @@ class CrowdNavEnv(EnvBase):
             batch_size=[b],
             device=self.device,
         )
-        state["ent_next_position"], state["ent_next_velocity"] = self._entity_preview(state)
-        return state
+        if self.num_walls:
+            state["wall_center"], state["wall_half_size"] = scene["wall_center"], scene["wall_half_size"]
+        obstacles = self._crowd_obstacles(state)
+        state["ent_next_position"], state["ent_next_velocity"] = self._entity_preview(state, obstacles)
+        return state, obstacles
 
     def _observation(self, s: TensorDict) -> TensorDict:
         """The observation TensorDict (observation spec layout) of the full state ``s``."""
@@ -373,11 +418,25 @@ class CrowdNavEnv(EnvBase):
             },
             batch_size=self.batch_size,
         )
-        return TensorDict(
+        if self.num_walls:
+            entities["wall_view"] = self._wall_view.expand(self.batch_size[0], -1)
+        out = TensorDict(
             {"robot": robot, "entities": entities, "info": info, "time": s["time"], "d_max": s["d_max"]},
             batch_size=self.batch_size,
             device=self.device,
         )
+        if self.num_walls:
+            out["walls"] = TensorDict(
+                {"center": s["wall_center"], "half_size": s["wall_half_size"]}, batch_size=self.batch_size
+            )
+        return out
+
+    def _wall_arguments(self, s: TensorDictBase) -> dict:
+        """``score_robot_moves``' wall keywords for the state ``s`` (none without walls)."""
+        if not self.num_walls:
+            return {}
+        return {"wall_center": s["wall_center"], "wall_half_size": s["wall_half_size"],
+                "wall_view": self._wall_view}
 
     # ---------------------------------------------------------- EnvBase API
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -394,14 +453,16 @@ class CrowdNavEnv(EnvBase):
         if rows.numel():
             scene_ids = self._next_scene_id + torch.arange(rows.numel(), device=self.device)
             self._next_scene_id += rows.numel()
-            fresh = self._new_state(scene_ids)
+            fresh, obstacles = self._new_state(scene_ids)
             if self._state is None or rows.numel() == B:
-                self._state = fresh
+                self._state, self._obstacles = fresh, obstacles
             else:
                 # Out of place: the previous step's returned "next" observation shares these tensors.
                 state = self._state.clone()
                 state[rows] = fresh
                 self._state = state
+                if obstacles is not None:
+                    self._obstacles = self._obstacles.with_rows(rows, obstacles)
         self._resume_pending = False
         out = self._observation(self._state)
         false = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
@@ -429,6 +490,7 @@ class CrowdNavEnv(EnvBase):
             time=s["time"],
             d_max=s["d_max"],
             time_step=self.time_step,
+            **self._wall_arguments(s),
         )
         out = move.outcome
         s["robot_position"] = move.robot_position.squeeze(-2)
@@ -440,7 +502,7 @@ class CrowdNavEnv(EnvBase):
         s["collided_type"] = out.collided_type.squeeze(-1)
         s["closest_type"] = out.closest_type.squeeze(-1)
         s["discomfort"] = out.discomfort.squeeze(-1)
-        s["ent_next_position"], s["ent_next_velocity"] = self._entity_preview(s)
+        s["ent_next_position"], s["ent_next_velocity"] = self._entity_preview(s, self._obstacles)
         result = self._observation(s)
         outcome = s["outcome"].unsqueeze(-1)
         terminated = (outcome == Outcome.SUCCESS) | (outcome == Outcome.COLLISION)

@@ -1,4 +1,5 @@
-"""Swept closest approach between discs and per-type minimum distances (DESIGN §3.5).
+"""Swept closest approach between discs, and of a moving disc to static axis-aligned rectangles (walls),
+and per-type minimum distances (DESIGN §3.5).
 
 Broadcasting convention for ``swept_surface_distance``: the entity arguments ``b0``/``b1`` are
 ``[..., N, 2]``. The robot arguments ``a0``/``a1`` either
@@ -83,3 +84,62 @@ def min_distance_by_type(
         torch.where(present & (entity_type == t), distance, inf).amin(dim=-1) for t in range(NUM_ENTITY_TYPES)
     ]
     return torch.stack(per_type, dim=-1)
+
+
+def _point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Distance (m) from points ``p`` to segments ``a→b`` (broadcasting ``[..., 2]`` → ``[...]``)."""
+    ab = b - a
+    length2 = (ab * ab).sum(-1)
+    t = ((p - a) * ab).sum(-1) / torch.where(length2 > 0, length2, torch.ones_like(length2))
+    t = torch.where(length2 > 0, t.clamp(0.0, 1.0), torch.zeros_like(t))
+    return torch.linalg.vector_norm(a + t.unsqueeze(-1) * ab - p, dim=-1)
+
+
+def _segment_crosses_rectangle(
+    a: torch.Tensor, b: torch.Tensor, center: torch.Tensor, half: torch.Tensor
+) -> torch.Tensor:
+    """Whether segments ``a→b`` meet the closed axis-aligned rectangles (``center`` ± ``half``): the
+    slab test (Liang–Barsky), broadcasting ``[..., 2]`` → ``[...]`` bool."""
+    d = b - a
+    lo, hi = center - half - a, center + half - a
+    still = d == 0
+    safe = torch.where(still, torch.ones_like(d), d)
+    t1, t2 = lo / safe, hi / safe
+    inf = torch.full_like(d, float("inf"))
+    # A still axis is inside its slab for every t or for none.
+    inside = (lo <= 0) & (hi >= 0)
+    enter = torch.where(still, torch.where(inside, -inf, inf), torch.minimum(t1, t2))
+    leave = torch.where(still, torch.where(inside, inf, -inf), torch.maximum(t1, t2))
+    t_in = enter.amax(-1).clamp_min(0.0)
+    t_out = leave.amin(-1).clamp_max(1.0)
+    return t_in <= t_out
+
+
+def swept_rectangle_distance(
+    a0: torch.Tensor,
+    a1: torch.Tensor,
+    center: torch.Tensor,
+    half_size: torch.Tensor,
+    radius: torch.Tensor | float,
+) -> torch.Tensor:
+    """Least surface distance (m) between a disc whose centre moves along ``a0→a1`` in one step and
+    static axis-aligned rectangles (``center`` ± ``half_size``).
+
+    0 − ``radius`` when the segment meets a rectangle, otherwise the least distance between the
+    segment and the rectangle's four edges (attained at a segment end or a corner) minus ``radius``;
+    ≤ 0 means overlap at some instant of the step. Shapes broadcast (m): ``a0``, ``a1`` ``[..., 2]``,
+    ``center``, ``half_size`` ``[..., 2]``, ``radius`` ``[...]`` or a float → ``[...]``; the caller
+    inserts the wall dim (env: robot ``[B, 1, 2]`` vs walls ``[B, W, 2]`` → ``[B, W]``).
+    """
+    corner = torch.tensor([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]], dtype=center.dtype,
+                          device=center.device)
+    corners = center.unsqueeze(-2) + corner * half_size.unsqueeze(-2)  # [..., 4, 2]
+    to_corners = _point_segment_distance(corners, a0.unsqueeze(-2), a1.unsqueeze(-2)).amin(-1)
+
+    def to_box(p: torch.Tensor) -> torch.Tensor:
+        return torch.linalg.vector_norm(((p - center).abs() - half_size).clamp_min(0.0), dim=-1)
+
+    distance = torch.minimum(torch.minimum(to_box(a0), to_box(a1)), to_corners)
+    distance = torch.where(_segment_crosses_rectangle(a0, a1, center, half_size),
+                           torch.zeros_like(distance), distance)
+    return distance - radius

@@ -100,6 +100,39 @@ class ObstacleSet:
         return ObstacleSet(**{f.name: getattr(self, f.name).reshape(m, E, *getattr(self, f.name).shape[lead:])
                               for f in fields(self)})
 
+    def padded(self, num_edges: int) -> ObstacleSet:
+        """The same set with ``num_edges`` edge slots (≥ ``E``; the new ones are padding edges, as
+        ``polygon_obstacles`` pads): the shape stays fixed when scenes are replaced (``with_rows``)."""
+        E = self.num_edges
+        if num_edges < E:
+            raise ValueError(f"obstacles: cannot pad {E} edges to {num_edges}")
+        if num_edges == E:
+            return self
+        extra = num_edges - E
+        out = {}
+        for f in fields(self):
+            t = getattr(self, f.name)
+            lead = len(self.batch_shape)
+            if f.name in ("left", "right"):
+                t = torch.nn.functional.pad(t, (0, extra, 0, extra))
+            elif t.dim() == lead + 2:  # [*S, E, 2]
+                fill = 1.0 if f.name in ("point2", "direction0", "direction1", "direction2") else 0.0
+                pad = torch.zeros(*t.shape[:-2], extra, 2, dtype=t.dtype, device=t.device)
+                pad[..., 0] = fill
+                t = torch.cat([t, pad], dim=-2)
+            else:  # [*S, E]
+                t = torch.nn.functional.pad(t, (0, extra))
+            out[f.name] = t
+        return ObstacleSet(**out)
+
+    def with_rows(self, rows: Tensor, other: ObstacleSet) -> ObstacleSet:
+        """A copy of this flat set ``[M, E]`` whose scenes ``rows`` ([R] int64) are those of ``other``
+        (flat ``[R, E]``, the same ``E``): a partial reset's new layouts."""
+        if other.num_edges != self.num_edges:
+            raise ValueError(f"obstacles: {other.num_edges} edges replace rows of a set of {self.num_edges}")
+        return ObstacleSet(**{f.name: getattr(self, f.name).index_copy(0, rows, getattr(other, f.name))
+                              for f in fields(self)})
+
     def rows(self, rows) -> ObstacleSet:
         """The scenes ``rows`` of a flat set (a shared set is returned as it is)."""
         if self.present.shape[0] == 1:

@@ -50,14 +50,30 @@ RETRY_CANDIDATES_PER_ROUND = 64
 SPLIT_OFFSETS = {"train": 0, "val": 1 << 40, "test": 2 << 40}
 
 
+WALL_ORIENTATIONS = ("random", "horizontal", "vertical")
+
+
 @dataclass
 class WallConfig:
-    """Walls: ``count`` rectangles of ``length`` × ``width`` metres, each a chain of discs of radius
-    ``width / 2`` (see :func:`wall_disc_offsets`)."""
+    """Walls: ``count`` axis-aligned rectangles of ``length`` × ``width`` metres per scene, placed
+    uniformly inside the square clear of the robot's start and goal.
+
+    ``orientation``: ``horizontal`` (the long side along x), ``vertical``, or ``random`` (each wall
+    either, with probability 1/2). ``seen_by_crowd``: the crowd avoids the rectangles as RVO2 polygon
+    obstacles (``false``: it walks through them, as in the authors' release). The robot collides with
+    the rectangles themselves; the policy sees each wall as a chain of static obstacle discs (entity
+    slots of type OBSTACLE that nothing collides with): radius ``view_radius`` (default ``width / 2``)
+    at ``view_offsets`` metres along the long axis from the centre (default: evenly spaced, see
+    :func:`wall_disc_offsets`).
+    """
 
     count: int = 0
     length: float = 3.0
     width: float = 1.0
+    orientation: str = "random"
+    seen_by_crowd: bool = True
+    view_radius: float | None = None
+    view_offsets: list[float] | None = None
 
 
 @dataclass
@@ -109,15 +125,21 @@ def split_seed(base_seed: int, split: str) -> int:
 
 
 def wall_disc_count(walls: WallConfig) -> int:
-    """Discs per wall: ``ceil((length - width) / (width / 2)) + 1`` (5 for 3 m × 1 m)."""
+    """Discs per wall in the policy's view: ``len(view_offsets)`` if given, else
+    ``ceil((length - width) / (width / 2)) + 1`` (5 for 3 m × 1 m)."""
+    if walls.view_offsets is not None:
+        return len(walls.view_offsets)
     ratio = (float(walls.length) - float(walls.width)) / (float(walls.width) / 2)
     # The tolerance keeps e.g. (2.2 - 0.2) / 0.1 = 20.000000000000004 from counting 22 discs.
     return math.ceil(ratio - 1e-9) + 1
 
 
 def wall_disc_offsets(walls: WallConfig) -> list[float]:
-    """Centres of a wall's discs along its long axis, metres from the wall's centre: evenly spaced
-    from ``-(length - width) / 2`` to ``+(length - width) / 2`` (a single 0 when length = width)."""
+    """Centres of a wall's view discs along its long axis, metres from the wall's centre:
+    ``view_offsets`` if given, else evenly spaced from ``-(length - width) / 2`` to
+    ``+(length - width) / 2`` (a single 0 when length = width)."""
+    if walls.view_offsets is not None:
+        return [float(x) for x in walls.view_offsets]
     n = wall_disc_count(walls)
     half = (float(walls.length) - float(walls.width)) / 2
     if n == 1:
@@ -125,11 +147,26 @@ def wall_disc_offsets(walls: WallConfig) -> list[float]:
     return [-half + 2 * half * i / (n - 1) for i in range(n)]
 
 
+def wall_disc_radius(walls: WallConfig) -> float:
+    """Radius of a wall's view discs, m: ``view_radius``, default ``width / 2``."""
+    return float(walls.width) / 2 if walls.view_radius is None else float(walls.view_radius)
+
+
+def wall_view_slots(entities: EntitiesConfig, scenario: ScenarioConfig) -> Tensor:
+    """``[N]`` bool: the entity slots that are walls' view discs (the last ``count × discs`` slots)."""
+    types, _ = slot_layout(entities, scenario)
+    view = torch.zeros(types.numel(), dtype=torch.bool)
+    n = int(scenario.walls.count) * wall_disc_count(scenario.walls) if int(scenario.walls.count) else 0
+    if n:
+        view[-n:] = True
+    return view
+
+
 def slot_layout(entities: EntitiesConfig, scenario: ScenarioConfig) -> tuple[Tensor, Tensor]:
     """Entity slots: ``(type [N] int64, static [N] bool)`` on the CPU.
 
     Slots are the maximum count of adults, then bicycles, children and obstacles, then
-    ``walls.count × wall_disc_count`` wall discs (type OBSTACLE). Obstacle and wall slots are static.
+    ``walls.count × wall_disc_count`` wall view discs (type OBSTACLE). Obstacle and wall slots are static.
     """
     types: list[int] = []
     for t, tc in entities.by_type().items():
@@ -161,21 +198,7 @@ def validate_scenario(scenario: ScenarioConfig, entities: EntitiesConfig, robot:
         raise ValueError(f"scenario.spawn_margin must be non-negative, got {margin}")
     if int(scenario.max_attempts) < 1:
         raise ValueError(f"scenario.max_attempts must be at least 1, got {scenario.max_attempts}")
-    walls = scenario.walls
-    if int(walls.count) != walls.count or walls.count < 0:
-        raise ValueError(f"scenario.walls.count must be a non-negative integer, got {walls.count}")
-    for key in ("length", "width"):
-        value = float(getattr(walls, key))
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"scenario.walls.{key} must be positive, got {value}")
-    if float(walls.width) > float(walls.length):
-        raise ValueError(
-            f"scenario.walls.width ({walls.width}) must not exceed scenario.walls.length ({walls.length})"
-        )
-    if walls.count > 0 and float(walls.length) > width:
-        raise ValueError(
-            f"scenario.walls.length ({walls.length}) must fit in scenario.square_width ({width})"
-        )
+    _validate_walls(scenario.walls, width)
 
     r_robot = float(robot.radius)
     if not (math.isfinite(r_robot) and r_robot > 0):
@@ -200,6 +223,33 @@ def validate_scenario(scenario: ScenarioConfig, entities: EntitiesConfig, robot:
             f"scenario.square_width={width}"
         )
     _check_room(scenario, entities, r_robot)
+
+
+def _validate_walls(walls: WallConfig, width: float) -> None:
+    """Raise ``ValueError`` naming the ``scenario.walls.*`` key of an impossible wall setting."""
+    if int(walls.count) != walls.count or walls.count < 0:
+        raise ValueError(f"scenario.walls.count must be a non-negative integer, got {walls.count}")
+    for key in ("length", "width"):
+        value = float(getattr(walls, key))
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"scenario.walls.{key} must be positive, got {value}")
+    if float(walls.width) > float(walls.length):
+        raise ValueError(
+            f"scenario.walls.width ({walls.width}) must not exceed scenario.walls.length ({walls.length})"
+        )
+    if walls.count > 0 and float(walls.length) > width:
+        raise ValueError(
+            f"scenario.walls.length ({walls.length}) must fit in scenario.square_width ({width})"
+        )
+    if walls.orientation not in WALL_ORIENTATIONS:
+        raise ValueError(
+            f"scenario.walls.orientation must be one of {list(WALL_ORIENTATIONS)}, got {walls.orientation!r}"
+        )
+    if walls.view_radius is not None and not (math.isfinite(float(walls.view_radius))
+                                              and float(walls.view_radius) > 0):
+        raise ValueError(f"scenario.walls.view_radius must be positive, got {walls.view_radius}")
+    if walls.view_offsets is not None and not all(math.isfinite(float(x)) for x in walls.view_offsets):
+        raise ValueError(f"scenario.walls.view_offsets must be finite, got {list(walls.view_offsets)}")
 
 
 def _check_room(scenario: ScenarioConfig, entities: EntitiesConfig, r_robot: float) -> None:
@@ -246,8 +296,10 @@ def sample_scenes(
     in metres, speeds in m/s, float32 unless noted:
     ``robot_position [B,2]`` (its start), ``robot_goal [B,2]``, ``robot_radius [B]``, ``robot_v_pref [B]``,
     ``position [B,N,2]`` (starts), ``goal [B,N,2]``, ``radius [B,N]``, ``v_pref [B,N]``,
-    ``type [B,N]`` int64, ``present [B,N]`` bool, ``static [B,N]`` bool, ``scene_id [B]`` int64.
-    Static discs have ``goal == position`` and ``v_pref == 0``. Absent slots have ``present`` False,
+    ``type [B,N]`` int64, ``present [B,N]`` bool, ``static [B,N]`` bool, ``scene_id [B]`` int64, and
+    with ``scenario.walls.count`` W > 0 the walls' rectangles ``wall_center [B,W,2]`` and
+    ``wall_half_size [B,W,2]`` (half extents along x and y). Static discs (obstacles and the walls' view
+    discs) have ``goal == position`` and ``v_pref == 0``. Absent slots have ``present`` False,
     position = goal = (0, 0), the type's minimum radius and ``v_pref`` 0.
     """
     validate_scenario(scenario, entities, robot)
@@ -363,6 +415,7 @@ class _SceneSampler:
             ox[:, 0], oy[:, 0], rad[:, 0], on[:, 0] = robot_point[:, 0], robot_point[:, 1], self.r_robot, True
             self.occ[name] = (ox, oy, rad, on)
 
+        self.wall_center = self.wall_half = None
         self._place_obstacles()
         self._place_walls()
         self._place_moving()
@@ -370,7 +423,7 @@ class _SceneSampler:
         present = self.present[..., None]
         position = torch.where(present, torch.stack((self.px, self.py), -1), 0.0)
         goal = torch.where(present, torch.stack((self.gx, self.gy), -1), 0.0)
-        return TensorDict(
+        scene = TensorDict(
             {
                 "robot_position": robot_start,
                 "robot_goal": robot_goal,
@@ -387,6 +440,9 @@ class _SceneSampler:
             },
             batch_size=[B],
         )
+        if self.wall_center is not None:
+            scene["wall_center"], scene["wall_half_size"] = self.wall_center, self.wall_half
+        return scene
 
     def _attributes(self) -> tuple[Tensor, Tensor, Tensor]:
         """Counts → ``present [B,N]``; ``radius [B,N]`` and ``v_pref [B,N]`` uniform per type."""
@@ -399,7 +455,7 @@ class _SceneSampler:
                 r_hi.append(float(tc.radius[1]))
                 v_lo.append(float(tc.v_pref[0]))
                 v_hi.append(float(tc.v_pref[1]))
-        half_width = float(self.scenario.walls.width) / 2
+        half_width = wall_disc_radius(self.scenario.walls)
         for i in range(self.N - self.wall_first):
             group.append(len(self.configs))  # the wall group: always present
             index.append(i)
@@ -556,54 +612,92 @@ class _SceneSampler:
             self._set_static(self._col(slot), slot, chosen["x"], chosen["y"], r, need)
 
     def _place_walls(self) -> None:
+        """Axis-aligned rectangles inside the square, each clear of the robot's start and goal by
+        robot.radius + spawn_margin (walls may overlap each other and the obstacles); then their view
+        discs, which take no part in placement (the rectangles do)."""
         walls = self.scenario.walls
-        if int(walls.count) == 0:
+        W = int(walls.count)
+        if W == 0:
             return
-        n, half_width = self.n_disc, float(walls.width) / 2
-        keys = [self.wall_first + w * n for w in range(int(walls.count))]
+        n = self.n_disc
+        keys = [self.wall_first + w * max(n, 1) for w in range(W)]  # RNG keys, distinct with no view discs
         for purpose in (_Purpose.WALL_X, _Purpose.WALL_Y, _Purpose.WALL_ANGLE):
             self._pregenerate(purpose, keys)
-        room = self.h - half_width
-        r_disc = torch.full((self.B,), half_width)
-        offsets = self.wall_offsets
+        long_half, short_half = float(walls.length) / 2, float(walls.width) / 2
+        robot_reach = torch.full((self.B,), self.r_robot + self.margin)
         everyone = torch.ones(self.B, dtype=torch.bool)
+        self.wall_center, self.wall_half = torch.zeros(self.B, W, 2), torch.zeros(self.B, W, 2)
         for w, key in enumerate(keys):
 
             def propose(rows: Rows, attempt: int, key: int = key) -> Candidates:
-                cx = self._symmetric(_Purpose.WALL_X, key, rows, attempt) * room
-                cy = self._symmetric(_Purpose.WALL_Y, key, rows, attempt) * room
-                ax, ay = self._unit(self._uniform(_Purpose.WALL_ANGLE, key, rows, attempt))
+                u = self._uniform(_Purpose.WALL_ANGLE, key, rows, attempt)
+                fixed = {"horizontal": True, "vertical": False}.get(walls.orientation)
+                horizontal = u < 0.5 if fixed is None else torch.full_like(u, fixed, dtype=torch.bool)
+                hx = torch.where(horizontal, long_half, short_half)
+                hy = torch.where(horizontal, short_half, long_half)
                 return {
-                    "x": cx[..., None] + offsets * ax[..., None],
-                    "y": cy[..., None] + offsets * ay[..., None],
+                    "x": self._symmetric(_Purpose.WALL_X, key, rows, attempt) * (self.h - hx),
+                    "y": self._symmetric(_Purpose.WALL_Y, key, rows, attempt) * (self.h - hy),
+                    "hx": hx,
+                    "hy": hy,
                 }
 
             def check(rows: Rows, cand: Candidates) -> Tensor:
-                x, y = cand["x"], cand["y"]  # [R, K, n]
-                R, K = x.shape[:2]
-                inside = ((x.abs() <= room) & (y.abs() <= room)).all(-1)
-                clear = self._static_clear(
-                    rows, x.reshape(R, K * n), y.reshape(R, K * n), _take(r_disc, rows)
-                )
-                return inside & clear.view(R, K, n).all(-1)
+                reach = _take(robot_reach, rows)[:, None]
+                return (self._rect_clear("start", rows, cand, reach)
+                        & self._rect_clear("goal", rows, cand, reach))
 
             failure = self._failure(
                 f"wall {w}",
                 f"scenario.walls (count={walls.count}, length={walls.length}, width={walls.width}) clear of "
                 f"the robot's start and goal (robot.radius={self.r_robot}) in {self._area()}",
             )
-            chosen = self._place(everyone, propose, check, failure)
+            c = self._place(everyone, propose, check, failure)
+            self.wall_center[:, w] = torch.stack((c["x"], c["y"]), -1)
+            self.wall_half[:, w] = torch.stack((c["hx"], c["hy"]), -1)
+            along_x = (c["hx"] >= c["hy"])[:, None]
+            offsets = self.wall_offsets[None, :]
+            x = c["x"][:, None] + torch.where(along_x, offsets, 0.0)
+            y = c["y"][:, None] + torch.where(along_x, 0.0, offsets)
             cols = slice(self._col(key), self._col(key) + n)
-            self._set_static(cols, slice(key, key + n), chosen["x"], chosen["y"], half_width, True)
+            r = wall_disc_radius(walls)
+            self._set_static(cols, slice(key, key + n), x, y, r, torch.zeros(self.B, n, dtype=torch.bool))
+
+    def _rect_clear(self, name: str, rows: Rows, cand: Candidates, reach: Tensor) -> Tensor:
+        """[R, K] whether the robot's point (column 0 of buffer ``name``) is at least ``reach`` [R, 1] m
+        from each candidate rectangle (centre ``x``, ``y``, half sizes ``hx``, ``hy``: [R, K])."""
+        ox, oy = (_take(a[:, :1], rows) for a in self.occ[name][:2])
+        dx = ((ox - cand["x"]).abs() - cand["hx"]).clamp_min(0)
+        dy = ((oy - cand["y"]).abs() - cand["hy"]).clamp_min(0)
+        return dx * dx + dy * dy >= reach * reach
+
+    def _walls_clear(self, rows: Rows, x: Tensor, y: Tensor, r: Tensor) -> Tensor:
+        """[R, K] whether each candidate disc at (``x``, ``y``) [R, K] of radius ``r`` [R] keeps at least
+        r + spawn_margin from every wall rectangle (all True without walls)."""
+        if self.wall_center is None:
+            return torch.ones_like(x, dtype=torch.bool)
+        c, half = _take(self.wall_center, rows), _take(self.wall_half, rows)  # [R, W, 2]
+        dx = ((x[:, :, None] - c[:, None, :, 0]).abs() - half[:, None, :, 0]).clamp_min(0)
+        dy = ((y[:, :, None] - c[:, None, :, 1]).abs() - half[:, None, :, 1]).clamp_min(0)
+        reach = (r + self.margin)[:, None, None]
+        return (dx * dx + dy * dy >= reach * reach).all(-1)
 
     def _moving_failure(self, slot: int, part: str) -> Callable[[int], str]:
         t = EntityType(int(self.types[slot]))
         tc, name = self.configs[t], TYPE_NAMES[t]
         return self._failure(
             f"the {part} of {name} {slot - self.first[t]}",
-            f"entities.{name}.count={list(tc.count)} with radius {list(tc.radius)} in {self._area()}",
-            "; lower the counts or radii, or enlarge the scene",
+            f"entities.{name}.count={list(tc.count)} with radius {list(tc.radius)} in {self._area()}"
+            + self._walls_text(),
+            "; lower the counts or radii" + (" or the walls" if self.wall_center is not None else "")
+            + ", or enlarge the scene",
         )
+
+    def _walls_text(self) -> str:
+        w = self.scenario.walls
+        if int(w.count) == 0:
+            return ""
+        return f" among scenario.walls (count={w.count}, length={w.length}, width={w.width})"
 
     def _place_moving(self) -> None:
         """Moving entities, slot by slot: a candidate is a (start, goal) pair, accepted when the start
@@ -627,9 +721,13 @@ class _SceneSampler:
 
             def check(rows: Rows, cand: Candidates, r: Tensor = r, ncols: int = ncols) -> Tensor:
                 r = _take(r, rows)
-                return self._clear("start", rows, cand["x"], cand["y"], r, ncols) & self._clear(
+                clear = self._clear("start", rows, cand["x"], cand["y"], r, ncols) & self._clear(
                     "goal", rows, cand["gx"], cand["gy"], r, ncols
                 )
+                if self.wall_center is None:
+                    return clear
+                return (clear & self._walls_clear(rows, cand["x"], cand["y"], r)
+                        & self._walls_clear(rows, cand["gx"], cand["gy"], r))
 
             chosen = self._place(need, propose, check, self._moving_failure(slot, "start and goal"))
             self.px[:, slot], self.py[:, slot] = chosen["x"], chosen["y"]

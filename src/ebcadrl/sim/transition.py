@@ -13,7 +13,8 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-from ebcadrl.sim.geometry import min_distance_by_type, swept_surface_distance
+from ebcadrl.sim.entities import EntityType
+from ebcadrl.sim.geometry import min_distance_by_type, swept_rectangle_distance, swept_surface_distance
 from ebcadrl.sim.reward import RewardFunction, RewardOutcome
 
 
@@ -41,6 +42,9 @@ def score_robot_moves(
     time: Tensor,
     d_max: Tensor,
     time_step: float,
+    wall_center: Tensor | None = None,
+    wall_half_size: Tensor | None = None,
+    wall_view: Tensor | None = None,
 ) -> MoveResult:
     """Score ``A`` candidate velocities per env.
 
@@ -48,6 +52,9 @@ def score_robot_moves(
     ``robot_radius``, ``time`` (s, at the start of the step), ``d_max`` ``[...]``; entity tensors
     ``[..., N, 2]`` / ``[..., N]``. The entities' next positions are shared by all ``A`` candidates,
     which is exact because the entities never see the robot's choice within the step.
+    Walls (optional): rectangles ``wall_center ± wall_half_size`` ``[..., W, 2]`` (m), distances by
+    ``swept_rectangle_distance`` counted as type OBSTACLE; ``wall_view`` ``[N]`` or ``[..., N]`` bool
+    marks the entity slots that are only the walls' view discs, left out of the distances.
     """
     next_robot = robot_position.unsqueeze(-2) + robot_velocity * time_step  # [..., A, 2]
     distance = swept_surface_distance(
@@ -57,7 +64,21 @@ def score_robot_moves(
         entity_next_position.unsqueeze(-3),
         (robot_radius.unsqueeze(-1) + entity_radius).unsqueeze(-2),  # [..., 1, N]
     )  # [..., A, N]
+    if wall_view is not None:
+        present = present & ~wall_view
     d_by_type = min_distance_by_type(distance, entity_type.unsqueeze(-2), present.unsqueeze(-2))
+    if wall_center is not None and wall_center.shape[-2] > 0:
+        to_walls = swept_rectangle_distance(
+            robot_position.unsqueeze(-2).unsqueeze(-2),  # [..., 1, 1, 2]
+            next_robot.unsqueeze(-2),  # [..., A, 1, 2]
+            wall_center.unsqueeze(-3),  # [..., 1, W, 2]
+            wall_half_size.unsqueeze(-3),
+            robot_radius.unsqueeze(-1).unsqueeze(-1),  # [..., 1, 1]
+        ).amin(-1)  # [..., A]
+        o = int(EntityType.OBSTACLE)
+        d_by_type = torch.cat(
+            [d_by_type[..., :o], torch.minimum(d_by_type[..., o : o + 1], to_walls.unsqueeze(-1)),
+             d_by_type[..., o + 1 :]], dim=-1)
     goal_distance = torch.linalg.vector_norm(next_robot - robot_goal.unsqueeze(-2), dim=-1)
     shape = goal_distance.shape
     outcome = reward_fn(
@@ -78,7 +99,8 @@ def score_observation_moves(
     time_step: float,
     entity_next_position: Tensor | None = None,
 ) -> MoveResult:
-    """``score_robot_moves`` for an env observation ``obs`` (batch ``[...]``, ``CrowdNavEnv`` keys).
+    """``score_robot_moves`` for an env observation ``obs`` (batch ``[...]``, ``CrowdNavEnv`` keys,
+    its walls included where it has them).
 
     ``robot_velocity`` ``[..., A, 2]`` m/s; the entities move to ``entity_next_position`` (default:
     the observation's oracle preview ``("entities", "next_position")``).
@@ -98,4 +120,14 @@ def score_observation_moves(
         time=obs["time"],
         d_max=obs["d_max"],
         time_step=time_step,
+        **observation_walls(obs),
     )
+
+
+def observation_walls(obs: TensorDictBase) -> dict[str, Tensor]:
+    """``score_robot_moves``' wall keywords from an observation (batch ``[...]``): ``wall_center``,
+    ``wall_half_size`` ``[..., W, 2]`` and ``wall_view`` ``[..., N]``; empty without walls."""
+    if "walls" not in obs.keys():
+        return {}
+    return {"wall_center": obs["walls", "center"], "wall_half_size": obs["walls", "half_size"],
+            "wall_view": obs["entities", "wall_view"]}

@@ -1,5 +1,5 @@
-"""An episode drawn with matplotlib (imported when drawing): entities to scale by type, goals, the
-robot and its path, one figure moved frame by frame."""
+"""An episode drawn with matplotlib (imported when drawing): walls, entities to scale by type, goals,
+the robot and its path, one figure moved frame by frame."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ TYPE_STYLE = {
     EntityType.OBSTACLE: ("0.35", "X", "static obstacle"),
 }
 ROBOT_COLOR, ROBOT_EDGE = "gold", "black"
+WALL_COLOR = "0.25"
 FRAME_SIZE_IN = (8.0, 6.4)  # at FRAME_DPI: 800 × 640 px, multiples of 16 for H.264
 FRAME_DPI = 100
 SNAPSHOT_DPI = 150
@@ -29,6 +30,8 @@ def _extent(ep: Episode) -> float:
            ep.entity_position[:, ep.present].reshape(-1, 2)]
     if ep.entity_goal is not None:
         pts.append(ep.entity_goal[ep.present])
+    if ep.wall_center is not None:
+        pts += [ep.wall_center - ep.wall_half_size, ep.wall_center + ep.wall_half_size]
     r = float(ep.entity_radius[ep.present].max()) if ep.present.any() else ep.robot_radius
     return float(np.ceil(np.abs(np.concatenate(pts)).max() + max(r, ep.robot_radius) + 0.4))
 
@@ -38,13 +41,14 @@ class SceneDrawer:
 
     Entities are discs to scale coloured by type, with the type's marker at the centre and their
     number (1…n over the present entities, slot order) beside them; goals are stars with the same
-    number; the robot is a gold disc with its path so far and its goal as a large star."""
+    number; the robot is a gold disc with its path so far and its goal as a large star; walls are dark
+    rectangles (their view discs, what the policy sees of them, are drawn as static obstacles)."""
 
     def __init__(self, episode: Episode, *, figsize: tuple[float, float] = FRAME_SIZE_IN,
                  dpi: int = FRAME_DPI, label: str | None = None):
         from matplotlib.figure import Figure
         from matplotlib.lines import Line2D
-        from matplotlib.patches import Circle
+        from matplotlib.patches import Circle, Rectangle
 
         self.ep = ep = episode
         self.label = label
@@ -57,6 +61,11 @@ class SceneDrawer:
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.grid(alpha=0.25, lw=0.6)
+        walls = 0 if ep.wall_center is None else len(ep.wall_center)
+        for w in range(walls):
+            (cx, cy), (hx, hy) = ep.wall_center[w], ep.wall_half_size[w]
+            ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, facecolor=WALL_COLOR, alpha=0.8,
+                                   edgecolor="black", lw=1.0, zorder=1.5))
         self.index = np.flatnonzero(ep.present)
         small = 6.5
         self.discs, self.markers, self.labels = [], [], []
@@ -91,6 +100,9 @@ class SceneDrawer:
             count = int(np.sum(ep.entity_type[self.index] == int(t)))
             handles.append(Line2D([], [], marker=marker, color=color, ms=7, ls="none",
                                   label=f"{name} ({count})"))
+        if walls:
+            handles.append(Line2D([], [], marker="s", color=WALL_COLOR, ms=9, ls="none",
+                                  label=f"wall ({walls})"))
         handles += [
             Line2D([], [], marker="*", color=ROBOT_COLOR, mec=ROBOT_EDGE, ms=12, ls="none",
                    label="robot goal"),

@@ -23,7 +23,8 @@ class Episode:
     time ``[F]`` s; robot_position ``[F, 2]`` m; robot_goal ``[2]`` m; robot_radius m; entity_position
     ``[F, N, 2]`` m; entity_radius ``[N]`` m; entity_type ``[N]`` (``EntityType``); present ``[N]`` bool;
     entity_goal ``[N, 2]`` m or None (the observation does not carry goals); outcome ``success`` /
-    ``collision`` / ``timeout`` / ``running``; collided_type: a type name or None.
+    ``collision`` / ``timeout`` / ``running``; collided_type: a type name or None; wall_center,
+    wall_half_size ``[W, 2]`` m: the walls' rectangles (None without walls).
     """
 
     time: np.ndarray
@@ -38,6 +39,8 @@ class Episode:
     outcome: str = "running"
     collided_type: str | None = None
     scene_id: int | None = None
+    wall_center: np.ndarray | None = None
+    wall_half_size: np.ndarray | None = None
 
     @property
     def num_frames(self) -> int:
@@ -90,7 +93,16 @@ def episode_from_steps(
         outcome=outcome,
         collided_type=hit,
         scene_id=int(first["info", "scene_id"][row]) if "info" in first.keys() else None,
+        **_walls(first, row),
     )
+
+
+def _walls(obs: TensorDictBase, row: int) -> dict:
+    """The ``Episode`` wall fields of env row ``row`` of an observation (none without walls)."""
+    if "walls" not in obs.keys():
+        return {}
+    return {"wall_center": _np(obs["walls", "center"][row]),
+            "wall_half_size": _np(obs["walls", "half_size"][row])}
 
 
 def record_episode(env: CrowdNavEnv, policy, scene_id: int, *, max_steps: int | None = None) -> Episode:
