@@ -1,8 +1,8 @@
 """The ORCA-driven robot: the imitation-learning demonstrator and the non-learned baseline (DESIGN §4).
 
-The robot is one more ORCA agent that sees every present entity (static discs included), heads for its
-goal at ``v_pref`` and keeps a safety space of 0.15 m. It emits a continuous velocity, so it drives a
-``CrowdNavEnv`` built with ``action_mode="velocity"``.
+The robot is one more ORCA agent that sees every present entity (static discs included; walls as their
+view discs, not yet as polygons), heads for its goal at ``v_pref`` and keeps a safety space of 0.15 m.
+It emits a continuous velocity, so it drives a ``CrowdNavEnv`` built with ``action_mode="velocity"``.
 """
 
 from __future__ import annotations

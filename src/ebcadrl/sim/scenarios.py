@@ -12,10 +12,11 @@ bit, and one bit can flip an accept/reject decision).
 Placement is rejection sampling, vectorised over scenes: Python loops only over slots and attempt
 rounds. The first round draws ``CANDIDATES_PER_ROUND`` candidates per scene, later rounds
 ``RETRY_CANDIDATES_PER_ROUND`` for the scenes still unplaced; each scene keeps its first valid
-candidate. Order: static discs (obstacles, then walls) against the robot's start and goal; then, slot
+candidate. Order: obstacle discs, then wall rectangles, against the robot's start and goal; then, slot
 by slot, each moving entity's (start, goal) pair, accepted when the start clears the robot's start, the
-static discs and the starts placed so far by r + r_other + spawn_margin, and the goal likewise clears
-the robot's goal, the static discs and the goals. A slot that cannot be placed in
+obstacle discs and the starts placed so far by r + r_other + spawn_margin and the wall rectangles by
+r + spawn_margin, and the goal likewise clears the robot's goal, the discs, the walls and the goals.
+(The walls' view discs take no part: the rectangles stand for them.) A slot that cannot be placed in
 ``scenario.max_attempts`` rounds raises ``ValueError``; an overlapping scene is never returned.
 """
 
