@@ -298,6 +298,27 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
     assert f"SR {test_a['SR']:.3f}" in out
 
 
+def test_a_run_with_workers_exits_and_workers_beyond_the_cores_are_warned_about(tmp_path, monkeypatch):
+    """``trainer.num_workers=2``: the program exits once it has tested (its ParallelEnv's worker
+    processes closed), and more workers than usable cores is warned about."""
+    proc = cli("+experiment=smoke", "trainer.num_workers=2", *FAST, f"hydra.run.dir={tmp_path}")
+    try:
+        out = finish(proc, timeout=150)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail("a run with trainer.num_workers=2 did not exit: its worker processes were left open")
+    assert "test (eb_cadrl)" in out
+
+    from ebcadrl.training import builders
+
+    monkeypatch.setattr(builders, "usable_cores", lambda: 1)
+    with pytest.warns(UserWarning, match=r"trainer.num_workers=2 exceeds the 1 CPU cores"):
+        env = builders.make_train_env(compose_cfg("+experiment=smoke", "trainer.num_workers=2"),
+                                      torch.device("cpu"))
+    env.close()
+
+
 def test_two_workers_train_end_to_end(tmp_path):
     """``trainer.num_workers=2``: the collector runs a ParallelEnv of two batched envs."""
     cfg = compose_cfg("+experiment=smoke", "trainer.num_workers=2", *FAST)

@@ -41,7 +41,7 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from statistics import NormalDist
 
@@ -88,6 +88,18 @@ class EpisodeRecord:
     intrusion_time: float
     jerk: float
     danger_values: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def to_state(self) -> dict:
+        """The record as plain data and tensors (what a ``weights_only`` checkpoint holds)."""
+        state = asdict(self)
+        state["danger_values"] = {k: torch.from_numpy(np.asarray(v)) for k, v in self.danger_values.items()}
+        return state
+
+    @classmethod
+    def from_state(cls, state: Mapping) -> EpisodeRecord:
+        """The record ``to_state`` described."""
+        values = {k: v.numpy() for k, v in state["danger_values"].items()}
+        return cls(**{**state, "danger_values": values})
 
 
 def _float_columns(prefix: str) -> list[str]:
@@ -233,6 +245,29 @@ class EpisodeTracker:
         self._jerk_count = torch.zeros(B, dtype=torch.int64, device=dev)
         # Danger distances of unfinished episodes as flat (row, type, value) triples.
         self._pending: list[tuple[Tensor, Tensor, Tensor]] = []
+
+    _STATE = ("_ret", "_disc_pow", "_steps", "_path", "_min_d", "_danger_steps", "_intrusion_steps",
+              "_dd_sum", "_dd_count", "_last_v", "_last_a", "_jerk_sum", "_jerk_count")
+
+    def state_dict(self) -> dict[str, Tensor]:
+        """The partial episodes (for checkpoints: ``load_state_dict`` continues them exactly)."""
+        state = {name: getattr(self, name).clone() for name in self._STATE}
+        if self._pending:
+            pending = (torch.cat(x) for x in zip(*self._pending, strict=True))
+            state.update(zip(("pending_row", "pending_type", "pending_value"), pending, strict=True))
+        return state
+
+    def load_state_dict(self, state: Mapping[str, Tensor]) -> None:
+        """Put back what ``state_dict`` returned (from a tracker of the same ``num_envs``)."""
+        for name in self._STATE:
+            if state[name].shape != getattr(self, name).shape:
+                raise ValueError(f"tracker state {name} has shape {list(state[name].shape)}, this tracker "
+                                 f"{list(getattr(self, name).shape)}")
+            setattr(self, name, state[name].to(self.device).clone())
+        self._pending = []
+        if "pending_row" in state:
+            self._pending = [tuple(state[k].to(self.device) for k in ("pending_row", "pending_type",
+                                                                      "pending_value"))]
 
     def reset(self, rows: Tensor | None = None) -> None:
         """Discard the partial episodes of ``rows`` (``[B]`` bool mask; None: all rows)."""

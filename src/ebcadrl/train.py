@@ -21,7 +21,7 @@ from omegaconf import DictConfig
 from ebcadrl.config import CONF_DIR, Config, check_presets, register_configs, to_objects, validate_config
 from ebcadrl.runtime import configure_torch, resolve_device
 from ebcadrl.training.builders import build_trainer
-from ebcadrl.training.checkpoint import CheckpointError
+from ebcadrl.training.checkpoint import CheckpointError, OutputError
 from ebcadrl.training.loggers import close_logger
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
 from ebcadrl.training.sweeps import record_failure
@@ -43,8 +43,9 @@ def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
     trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group, hydra=hydra)
     try:
         summary = trainer.run()
-    finally:
+    finally:  # every exit: the test's end, an error, a divergence
         close_logger(trainer.logger)
+        trainer.close()
     row = ", ".join(f"{k} {summary[k]:.3f}" for k in ("SR", "CR", "Time", "WS") if k in summary)
     log.info("test (%s): %s", cfg.method, row)
     best_ws = trainer.counters.best_ws
@@ -81,7 +82,7 @@ def train_job(dcfg: DictConfig, hc: DictConfig) -> float:
     try:
         _, best_val_ws = run(cfg, run_dir, sweep_group=Path(hc.sweep.dir).name if multirun else None,
                              hydra=hydra_metadata(hc.overrides.task, hc.runtime.choices))
-    except (TrainingDiverged, CheckpointError) as err:
+    except (TrainingDiverged, CheckpointError, OutputError) as err:
         raise JobRefused(str(err)) from None
     return float(best_val_ws)
 

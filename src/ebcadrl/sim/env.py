@@ -257,6 +257,20 @@ class CrowdNavEnv(EnvBase):
         self._scene_stream_seed = int(saved["stream_seed"])
         self._resume_pending = True
 
+    def saved_simulator(self) -> dict | None:
+        """``simulator_state()``, or None before the first reset (what a ``ParallelEnv``'s workers
+        return to the trainer's checkpoint)."""
+        return None if self._state is None else self.simulator_state()
+
+    def restore_own_simulator(self, saved: list[dict]) -> None:
+        """Restore, from the simulator states of every worker of a ``ParallelEnv``, the one of this env's
+        scene stream (each worker's seed gives it its own stream): the workers all get the same list."""
+        mine = [state for state in saved if int(state["stream_seed"]) == self._scene_stream_seed]
+        if len(mine) != 1:
+            raise ValueError(f"{len(mine)} of the {len(saved)} saved worker states play this worker's scene "
+                             "stream: the checkpoint comes from another seed or trainer.num_workers")
+        self.restore_simulator_state(mine[0])
+
     # ------------------------------------------------------------- dynamics
     def _entity_preview(self, s: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The entities' ORCA step from the state ``s`` (batch ``[b]``): next positions and velocities.

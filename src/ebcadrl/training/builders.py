@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from ebcadrl.models.factory import build_value_network
 from ebcadrl.objectives.v_learning import VLearningLoss, step_discount, target_updater
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
-from ebcadrl.runtime import choose_precision, cpu_model, resolve_device
+from ebcadrl.runtime import choose_precision, cpu_model, resolve_device, usable_cores
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.checkpoint import write_text_atomic
 from ebcadrl.training.loggers import make_logger, read_run_id, write_run_id
@@ -76,6 +77,11 @@ def make_train_env(cfg: Config, device: torch.device) -> EnvBase:
         raise ValueError(f"trainer.num_workers must be >= 1, got {workers}")
     if workers == 1:
         return make_env(cfg, split="train", num_envs=cfg.env.num_envs, device=device)
+    cores = usable_cores()
+    if workers > cores:
+        warnings.warn(f"trainer.num_workers={workers} exceeds the {cores} CPU cores this process may use: "
+                      "the worker processes will contend for them and run slower than one per core",
+                      stacklevel=2)
     env = ParallelEnv(
         workers, functools.partial(_worker_env, cfg, cfg.env.num_envs, cfg.trainer.threads), device=device
     )
@@ -143,11 +149,21 @@ def build_trainer(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
                   hydra: dict | None = None) -> Trainer:
     """Every component of a training job, top to bottom. ``sweep_group``: the sweep's name (a multirun
     job); ``hydra``: the job's overrides and choices (``wandb_run.hydra_metadata``), for the W&B run."""
-    a, t = cfg.algo, cfg.trainer
     validate_config(cfg)
-    device = resolve_device(t.device)
+    device = resolve_device(cfg.trainer.device)
     precisions = resolve_precisions(cfg, device)
     train_env = make_train_env(cfg, device)
+    try:
+        return _assemble_trainer(cfg, run_dir, train_env, device, precisions, sweep_group, hydra)
+    except BaseException:
+        train_env.close(raise_if_closed=False)  # a ParallelEnv's workers would keep the process alive
+        raise
+
+
+def _assemble_trainer(cfg: Config, run_dir: Path, train_env: EnvBase, device: torch.device,
+                      precisions: dict, sweep_group: str | None, hydra: dict | None) -> Trainer:
+    """``build_trainer``'s components around the built ``train_env``."""
+    a, t = cfg.algo, cfg.trainer
     eval_envs = min(t.eval_num_envs, max(t.val_episodes, t.test_episodes))
     val_env = make_env(cfg, split="val", num_envs=min(eval_envs, t.val_episodes), device=device)
     test_env = make_env(cfg, split="test", num_envs=min(eval_envs, t.test_episodes), device=device)

@@ -7,6 +7,7 @@ the counters; ``ebcadrl.train`` builds them top to bottom and calls ``Trainer.ru
 from __future__ import annotations
 
 import csv
+import io
 import json
 import logging
 import math
@@ -28,7 +29,7 @@ from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
 from ebcadrl.config import Config
-from ebcadrl.metrics import EpisodeTracker, summarize, write_episodes_csv
+from ebcadrl.metrics import EpisodeRecord, EpisodeTracker, summarize, write_episodes_csv
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.objectives.v_learning import VLearningLoss
 from ebcadrl.policy.lookahead import OneStepLookahead
@@ -40,9 +41,11 @@ from ebcadrl.training.checkpoint import (
     rng_state,
     save_atomic,
     set_rng_state,
+    write_error,
     write_text_atomic,
 )
 from ebcadrl.training.evaluation import evaluate_policy
+from ebcadrl.training.faults import fault_point
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
 from ebcadrl.training.inductor_passes import UnfuseAddmm
 from ebcadrl.training.loggers import log_scalars
@@ -142,6 +145,11 @@ class Trainer:
             max_steps = math.ceil(cfg.env.time_limit / cfg.env.time_step) + 1
             self.pending = PendingEpisodes(train_env.batch_size.numel(), max_steps)
         self._video_env: CrowdNavEnv | None = None
+        # the training episodes in flight and those finished since the last train/ row: checkpointed,
+        # so that a resumed run logs the same train.csv rows as an uninterrupted one
+        self.tracker = EpisodeTracker(train_env.batch_size.numel(), time_step=cfg.env.time_step,
+                                      discount=discount, keep_danger_values=False, device=device)
+        self._window: list[EpisodeRecord] = []
         self._window_loss: torch.Tensor | float = 0.0  # the updates' loss since the last train/ row
         self._window_updates = 0
         if cfg.algo.precision not in ("float32", "bfloat16"):
@@ -200,12 +208,52 @@ class Trainer:
         }
         if self.pending is not None:
             state["pending"] = self.pending.state_dict()
-        if isinstance(self.train_env, CrowdNavEnv) and self.train_env._state is not None:
-            state["simulator"] = self.train_env.simulator_state()
+        state.update(self._simulator_state())
+        state["log_window"] = self._log_window_state()
         save_atomic(state, self.last_path)
         if self.cfg.trainer.portable_checkpoint:
             save_atomic(pack_checkpoint(state), self.portable_path)
         self._saved_episode = self.counters.episodes
+
+    def _simulator_state(self) -> dict[str, Any]:
+        """The training envs' simulator state for ``save``: ``simulator`` (one env) or ``workers``
+        (a ``ParallelEnv``: each worker's); nothing before the first reset."""
+        env = self.train_env
+        if isinstance(env, CrowdNavEnv):
+            return {"simulator": env.simulator_state()} if env._state is not None else {}
+        states = env.saved_simulator()  # called in each worker, one result per worker
+        return {"workers": states} if all(s is not None for s in states) else {}
+
+    def _restore_simulator(self, state: dict[str, Any]) -> None:
+        """Put back what ``_simulator_state`` saved (the collector's first reset then continues it)."""
+        env = self.train_env
+        if "simulator" in state and isinstance(env, CrowdNavEnv):
+            env.restore_simulator_state(state["simulator"])
+        elif "workers" in state and not isinstance(env, CrowdNavEnv):
+            # a method call, answered by each worker through its pipe: ParallelEnv.load_state_dict
+            # leaves a worker's done flag set (torchrl 0.14), and the next reset then reads its buffer
+            # before the worker has written it
+            env.restore_own_simulator(state["workers"])
+
+    def _log_window_state(self) -> dict[str, Any]:
+        """The training episodes in flight (the tracker) and those not yet logged, with their updates'
+        loss: what the next ``train.csv`` row sums."""
+        return {"tracker": self.tracker.state_dict(), "records": [r.to_state() for r in self._window],
+                "loss": torch.as_tensor(self._window_loss, dtype=torch.float32).clone(),
+                "updates": self._window_updates}
+
+    def _load_log_window(self, saved: dict[str, Any]) -> None:
+        """Put back what ``_log_window_state`` saved."""
+        self.tracker.load_state_dict(saved["tracker"])
+        self._window = [EpisodeRecord.from_state(r) for r in saved["records"]]
+        self._window_loss, self._window_updates = saved["loss"].to(self.device), int(saved["updates"])
+
+    def close(self) -> None:
+        """Close every env the trainer holds, a ``ParallelEnv``'s worker processes included (else the
+        interpreter waits for them at exit); safe to call more than once."""
+        for env in (self.train_env, self.demo_env, self.val_env, self.test_env, self._video_env):
+            if env is not None and not env.is_closed:
+                env.close(raise_if_closed=False)
 
     # ------------------------------------------------------------ divergence
     def _diverged(self, what: str, keys: str) -> TrainingDiverged:
@@ -259,9 +307,10 @@ class Trainer:
         if self.pending is not None and "pending" in state:
             self.pending.load_state_dict(state["pending"])
         self.egreedy.eps.fill_(state["epsilon"])
-        if "simulator" in state and isinstance(self.train_env, CrowdNavEnv):
-            self.train_env.restore_simulator_state(state["simulator"])
-        self._pending_rng = state["rng"]  # applied once the collector exists (building it draws numbers)
+        self._restore_simulator(state)
+        if "log_window" in state:
+            self._load_log_window(state["log_window"])
+        self._pending_rng = state["rng"]  # applied by reinforcement(), around the collector's build
         # Rows a killed run logged after this checkpoint will be logged again: drop them.
         for name in ("train.csv", "val.csv"):
             self._truncate_csv(self.run_dir / "metrics" / name, self.counters.episodes)
@@ -406,27 +455,10 @@ class Trainer:
         ``updates_per_episode`` SGD batches per finished episode (none while fewer than
         ``warmup_episodes`` have finished), validate and checkpoint on schedule."""
         a, t, c = self.cfg.algo, self.cfg.trainer, self.counters
-        env = self.train_env
-        num_rows = env.batch_size.numel()
-        collector = Collector(
-            env,
-            self.explorer,
-            frames_per_batch=num_rows * t.steps_per_batch,
-            total_frames=-1,
-            device=self.device,
-            auto_register_policy_transforms=False,
-        )
-        if self._pending_rng is not None:
-            set_rng_state(self._pending_rng)
-            self._pending_rng = None
+        num_rows = self.train_env.batch_size.numel()
+        collector = self._make_collector()
         self._current_lookahead()  # the weights imitation or a checkpoint left
-        tracker = EpisodeTracker(
-            num_rows,
-            time_step=self.cfg.env.time_step,
-            discount=self.discount,
-            keep_danger_values=False,
-            device=self.device,
-        )
+        tracker = self.tracker
         bar = tqdm(
             total=a.episodes,
             initial=min(c.episodes, a.episodes),
@@ -436,7 +468,7 @@ class Trainer:
             dynamic_ncols=True,
         )
         postfix: dict[str, str] = {}
-        window: list = []  # finished training episodes not yet logged
+        window = self._window  # finished training episodes not yet logged
         acting_s = updating_s = 0.0
         session_steps = session_updates = 0
         tick = time.perf_counter()
@@ -453,6 +485,7 @@ class Trainer:
                 session_steps += rollout.numel()
                 # warm-up: the first algo.warmup_episodes episodes only fill the buffer
                 updates = len(records) * a.updates_per_episode if c.episodes >= a.warmup_episodes else 0
+                fault_point("rl:batch")
                 for _ in range(updates):
                     self._update()
                 if updates:
@@ -465,7 +498,7 @@ class Trainer:
                 window += records
                 if len(window) >= t.log_every_episodes:
                     self._log_training(window, session_steps, session_updates, acting_s, updating_s)
-                    window = []
+                    window.clear()
                 bar.update(min(c.episodes, a.episodes) - bar.n)
                 if c.episodes >= c.next_validation or c.episodes >= a.episodes:
                     val = self.validate()
@@ -482,6 +515,27 @@ class Trainer:
         finally:
             bar.close()
             collector.shutdown(close_env=False)
+
+    def _make_collector(self) -> Collector:
+        """The training collector. Building it draws from the global RNG: from the checkpoint written
+        right after imitation (no RL step yet) the saved RNG state is restored before the build, as the
+        uninterrupted run built it right after that checkpoint; from a checkpoint of the RL loop, after
+        it (the uninterrupted run built its collector long before)."""
+        saved, self._pending_rng = self._pending_rng, None
+        before_rl = self.counters.env_steps == 0
+        if saved is not None and before_rl:
+            set_rng_state(saved)
+        collector = Collector(
+            self.train_env,
+            self.explorer,
+            frames_per_batch=self.train_env.batch_size.numel() * self.cfg.trainer.steps_per_batch,
+            total_frames=-1,
+            device=self.device,
+            auto_register_policy_transforms=False,
+        )
+        if saved is not None and not before_rl:
+            set_rng_state(saved)
+        return collector
 
     def _log_training(
         self, records: list, steps: int, updates: int, acting_s: float, updating_s: float
@@ -547,7 +601,9 @@ class Trainer:
     def run(self) -> dict[str, float]:
         """The whole job: resume if asked, imitation (once), RL, test; returns the test metrics."""
         # a run killed inside an atomic write leaves its temporary file behind
-        for path in remove_stale_temporaries(self.run_dir, self.ckpt_dir, self.test_metrics_path.parent):
+        folders = (self.run_dir, self.run_dir / ".hydra", self.ckpt_dir, self.run_dir / "metrics",
+                   self.test_metrics_path.parent)
+        for path in remove_stale_temporaries(*folders):
             log.info("removed %s, left by a killed write", path)
         if self.cfg.resume:
             # last.pt is exact; portable.pt (a run moved from another machine) rounds the replay
@@ -600,16 +656,25 @@ class Trainer:
 
     @staticmethod
     def _truncate_csv(path: Path, last_episode: int) -> None:
-        """Keep the rows of ``path`` whose ``episode`` is at most ``last_episode``."""
+        """Keep the rows of ``path`` whose ``episode`` is at most ``last_episode`` (atomically: a run
+        killed here keeps every row)."""
         if not path.is_file():
             return
         with path.open(newline="") as f:
             reader = csv.DictReader(f)
-            fields, rows = reader.fieldnames or [], [r for r in reader if int(r["episode"]) <= last_episode]
-        with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields)
-            writer.writeheader()
-            writer.writerows(rows)
+            fields, rows = reader.fieldnames or [], list(reader)
+        kept = [r for r in rows if int(r["episode"]) <= last_episode]
+        if len(kept) < len(rows):
+            Trainer._rewrite_csv(path, fields, kept)
+
+    @staticmethod
+    def _rewrite_csv(path: Path, fields: list[str], rows: list[dict[str, Any]]) -> None:
+        """Replace the CSV at ``path`` by ``rows`` under ``fields``, atomically."""
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+        write_text_atomic(text.getvalue(), path)
 
     @staticmethod
     def _append_csv(path: Path, row: dict[str, Any]) -> None:
@@ -624,13 +689,16 @@ class Trainer:
         if fields and missing:
             with path.open(newline="") as f:
                 rows = list(csv.DictReader(f))
+            Trainer._rewrite_csv(path, fields + missing, rows)
             fields += missing
-            with path.open("w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=fields)
-                writer.writeheader()
-                writer.writerows(rows)
-        with path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields or list(row))
-            if not fields:
-                writer.writeheader()
-            writer.writerow(row)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=fields or list(row))
+        if not fields:
+            writer.writeheader()
+        writer.writerow(row)
+        try:  # one write() of the whole row: a killed run never leaves half a row
+            with path.open("a", newline="") as f:
+                f.write(text.getvalue())
+        except OSError as err:
+            raise write_error(err, path) from err
+        fault_point(f"{path.name}:appended")
