@@ -95,6 +95,9 @@ def test_cli_single_format_and_bad_arguments(tmp_path):
         main(["policy=orca", "format=webm"])
     with pytest.raises(ValueError, match="seed=-1"):
         main(["policy=orca", "seed=-1"])
+    for seed in (2**32, 2**63, 10**20):  # aliased, or an int64 overflow traceback before
+        with pytest.raises(ValueError, match=rf"seed={seed}: must be below 4294967296"):
+            main(["policy=orca", f"seed={seed}"])
 
 
 def test_log_episode_video_lands_on_its_validation_step(orca_episode, tmp_path, monkeypatch):

@@ -38,14 +38,17 @@ def parse_bool(key: str, value: str | None) -> bool:
     raise ValueError(f"{key}={value!r}: expected true or false")
 
 
-def parse_int(key: str, value: str | None, *, minimum: int = 1) -> int:
-    """An integer argument ``key`` >= ``minimum``."""
+def parse_int(key: str, value: str | None, *, minimum: int = 1, below: int | None = None,
+              why: str = "") -> int:
+    """An integer argument ``key`` >= ``minimum`` and, if given, < ``below`` (``why``: the reason)."""
     try:
         number = int(str(value))
     except ValueError:
         raise ValueError(f"{key}={value!r}: expected an integer") from None
     if number < minimum:
         raise ValueError(f"{key}={number}: must be >= {minimum}")
+    if below is not None and number >= below:
+        raise ValueError(f"{key}={number}: must be below {below}{f' ({why})' if why else ''}")
     return number
 
 

@@ -28,6 +28,7 @@ from ebcadrl.viz.video import write_gif, write_mp4
 
 DEFAULT_SNAPSHOT_T = 10.0  # s, the paper's simulator figure
 FORMATS = ("png", "gif", "mp4")
+MAX_SCENE_ID = 1 << 32  # the scene counter of sim/rng.py is taken modulo 2**32
 
 
 RENDER_OPTIONS = {
@@ -44,7 +45,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
         raise ValueError(f"split={split}: expected train, val or test")
     if fmt not in (*FORMATS, "all"):
         raise ValueError(f"format={fmt}: expected png, gif, mp4 or all")
-    scene = parse_int("seed", options["seed"], minimum=0)
+    scene = parse_int("seed", options["seed"], minimum=0, below=MAX_SCENE_ID,
+                      why="scene ids are counted modulo 2**32: scene k + 2**32 would be scene k")
     source = resolve_source(options, overrides)
     cfg = source.cfg
     configure_torch(cfg.trainer.threads, cfg.seed)
