@@ -218,8 +218,9 @@ def test_kernel_choice_and_its_errors():
     with pytest.raises(ValueError, match="policy.kernel must be one of"):
         validate_policy(PolicyConfig(kernel="fast"))
     with pytest.raises(ValueError, match="policy.kernel 'amx' runs bfloat16 only"):
-        validate_policy(PolicyConfig(kernel="amx"))
+        validate_policy(PolicyConfig(kernel="amx", precision="float32"))
     validate_policy(PolicyConfig(kernel="amx", precision="bfloat16"))
+    validate_policy(PolicyConfig(kernel="amx"))  # precision auto: bfloat16 where the kernel can run
 
 
 @pytest.mark.usefixtures("amx_kernel")

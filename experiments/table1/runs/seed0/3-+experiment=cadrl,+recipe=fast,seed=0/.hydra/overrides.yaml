@@ -1,0 +1,6 @@
+- seed=0
+- +experiment=cadrl
+- +recipe=fast
+- logger=csv
+- trainer.progress=False
+- resume=True

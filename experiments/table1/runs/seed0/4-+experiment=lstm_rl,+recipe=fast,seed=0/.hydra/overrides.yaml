@@ -1,0 +1,6 @@
+- seed=0
+- +experiment=lstm_rl
+- +recipe=fast
+- logger=csv
+- trainer.progress=False
+- resume=True

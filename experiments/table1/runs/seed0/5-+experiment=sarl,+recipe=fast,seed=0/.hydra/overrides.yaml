@@ -1,0 +1,6 @@
+- seed=0
+- +experiment=sarl
+- +recipe=fast
+- logger=csv
+- trainer.progress=False
+- resume=True
