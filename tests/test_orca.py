@@ -17,10 +17,10 @@ from ebcadrl.sim.orca_bench import benchmark_orca, default_scene
 FREE_SCENARIOS = ["head_on_2", "crossing_4", "circle_12", "square_crossing_24", "square_crossing_24_static_3",
                   "overlap_4"]
 
+
+
 def _load(folder, name):
-    path = folder / f"{name}.json"
-    if not path.is_file():
-        pytest.skip(f"reference scenario {path} not found")
+    path = folder / f"{name}.json"  # data/reference/orca is in the repo: a missing file is a failure
     data = json.loads(path.read_text())
     agents = data["agents"]
 
