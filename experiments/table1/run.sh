@@ -6,8 +6,17 @@
 set -euo pipefail
 SWEEP=${SWEEP:-multirun/table1}
 common=(+recipe=fast logger=csv trainer.progress=false resume=true hydra/launcher=local_parallel)
-# Every method's first seed, then the second and third seeds of the three entity-aware comparisons.
+# Every method's first seed, two jobs at a time.
 python -m ebcadrl.train -m seed=0 +experiment=eb_cadrl,sarl_gp,eb_cadrl_no_type,cadrl,lstm_rl,sarl \
     "${common[@]}" hydra.sweep.dir="$SWEEP/seed0" "$@"
-python -m ebcadrl.train -m seed=1,2 +experiment=eb_cadrl,sarl_gp,eb_cadrl_no_type \
-    "${common[@]}" hydra.sweep.dir="$SWEEP/seeds12" "$@"
+# The second and third seeds of the three entity-aware comparisons: one multirun per seed, side by
+# side, one job at a time each (so that a seed's jobs keep one core between them).
+pids=()
+for seed in 1 2; do
+  python -m ebcadrl.train -m seed=$seed +experiment=eb_cadrl,sarl_gp,eb_cadrl_no_type \
+      "${common[@]}" hydra.launcher.n_jobs=1 hydra.sweep.dir="$SWEEP/seed$seed" "$@" &
+  pids+=($!)
+done
+status=0
+for pid in "${pids[@]}"; do wait "$pid" || status=$?; done
+exit $status
