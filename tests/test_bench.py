@@ -18,7 +18,8 @@ import torch
 from ebcadrl import runtime
 from ebcadrl.bench import sim as bench_sim
 from ebcadrl.bench.cli import build_parser, main, options_from_args
-from ebcadrl.bench.lookahead import bench_lookahead, lookahead_variants, sarl_flops, sarl_layer_shapes
+from ebcadrl.bench.lookahead import bench_lookahead, lookahead_variants
+from ebcadrl.bench.roof import sarl_backward_shapes, sarl_flops, sarl_layer_shapes, sarl_update_flops
 from ebcadrl.bench.train import schedule_epsilons, train_config, whole_run_record
 from ebcadrl.config import Config
 from ebcadrl.models import SARL
@@ -34,6 +35,8 @@ UNITS = {
     "lookahead_gflops": "GFLOP/s",
     "matmul_roof_gflops": "GFLOP/s",
     "updates_per_s": "updates/s",
+    "update_gflops": "GFLOP/s",
+    "update_matmul_roof_gflops": "GFLOP/s",
     "train_env_steps_per_s": "env-steps/s",
     "train_run_env_steps_per_s": "env-steps/s",
     "eval_env_steps_per_s": "env-steps/s",
@@ -148,9 +151,15 @@ def test_lookahead_through_the_amx_kernel():
 
 def test_train_quick(tmp_path):
     records = run_main(tmp_path, "train", "--quick", "--epsilon", "0.2")
-    check_records(records, {"updates_per_s", "train_env_steps_per_s"})
-    updates = next(r for r in records if r["name"] == "updates_per_s")
+    check_records(records, {"updates_per_s", "update_gflops", "update_matmul_roof_gflops",
+                            "train_env_steps_per_s"})
+    updates, gflops, roof = (next(r for r in records if r["name"] == name)
+                             for name in ("updates_per_s", "update_gflops", "update_matmul_roof_gflops"))
     assert updates["batch"] == 100 and updates["labels"] == "store" and updates["replay_size"] == 2000
+    # the achieved rate is the update's FLOPs at the measured rate; its roof share sits beside it
+    assert gflops["value"] == pytest.approx(gflops["flops_per_update"] * updates["value"] / 1e9)
+    assert gflops["roof_gflops"] == roof["value"] and 0 < gflops["roof_fraction"]
+    assert gflops["flops_per_update"] == sarl_update_flops(SARL(17), 100, gflops["entities"])[1]
     loop = next(r for r in records if r["name"] == "train_env_steps_per_s")
     assert loop["acting_s"] > 0 and loop["updating_s"] > 0 and loop["episodes"] >= 1
     assert loop["updates"] == loop["episodes"] * loop["updates_per_episode"]
@@ -276,6 +285,23 @@ def test_flop_count_of_the_paper_network():
     # Chunking changes how the rows are grouped, never how many there are.
     chunked = sarl_layer_shapes(net, states=1000, entities=27)
     assert sum(2 * r * i * o for r, i, o in chunked) == 1000 * 10_390_200
+
+
+def test_update_flops_add_the_backward_products():
+    net = SARL(17)
+    forward, forward_total = sarl_flops(net, states=100, entities=27)
+    backward = sarl_backward_shapes(net, states=100, entities=27)
+    # every Linear has its weight's gradient; every one but φ_g's first layer (on the features, which
+    # need no gradient) also its input's: 2·forward less that layer's product
+    first = 2 * 100 * 27 * 17 * 300
+    assert sum(2 * r * i * o for r, i, o in backward) == 2 * forward - first
+    assert (300, 2700, 17) in backward and (2700, 300, 17) not in backward  # φ_g's first layer: weight only
+    matmul, total = sarl_update_flops(net, states=100, entities=27)
+    assert matmul == 3 * forward - first
+    assert total - matmul == 3 * (forward_total - forward)  # the pooling products and their gradients
+    # labels at sample time add the target network's forward pass on the next states
+    with_target, _ = sarl_update_flops(net, states=100, entities=27, target_states=100)
+    assert with_target - matmul == forward
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on a machine without CUDA")

@@ -9,9 +9,11 @@ Sections (each prints a table and adds records to ``--json``):
 * ``lookahead``: ``OneStepLookahead`` decisions/s with the paper-size EB-CADRL network in float32 and
   bfloat16 autocast, the network's achieved GFLOP/s inside it, and a plain ``torch.mm`` roof over the
   same layer shapes and row counts, timed alternately with the lookahead.
-* ``train``: SGD updates/s on a full replay buffer (``Trainer._update``), and env-steps/s of the real
-  training loop (``Trainer.reinforcement``) over a fixed time budget, acting in ``--precision`` and
-  updating in ``--update-precision``, from ``--weights`` (e.g. the authors' network) or a random start.
+* ``train``: SGD updates/s on a full replay buffer (``Trainer._update``), their achieved GFLOP/s against
+  a ``torch.mm`` roof over the update's own forward and backward products (``roof``), and env-steps/s
+  of the real training loop (``Trainer.reinforcement``) over a fixed time budget, acting in
+  ``--precision`` and updating in ``--update-precision``, from ``--weights`` (e.g. the authors'
+  network) or a random start.
 * ``eval``: env-steps/s of greedy evaluation (``evaluate_policy``) on the test split.
 
 ``--compile`` adds the compiled variants (ORCA, ``policy.compile``: the frozen network through Inductor
@@ -22,6 +24,7 @@ Every record is ``{"name", "batch", "value", "unit", "device", "precision", ...e
 the value divided by the B = 1 (serial) value of the same measurement when that was run too. Rates are
 the median of ``repeats`` timed runs, each lasting about ``target_s`` seconds after warm-up.
 
-One module per job: ``options`` (the settings), ``timing``, one module per section (``sim``,
-``lookahead``, ``train``, ``eval``), ``output`` (the tables) and ``cli`` (``ebcadrl-bench``).
+One module per job: ``options`` (the settings), ``timing``, ``roof`` (FLOP counts and matmul roofs),
+one module per section (``sim``, ``lookahead``, ``train``, ``eval``), ``output`` (the tables) and
+``cli`` (``ebcadrl-bench``).
 """

@@ -1,84 +1,22 @@
 """``bench lookahead``: ``OneStepLookahead`` decisions/s with the paper-size network, its GFLOP/s and a
-plain ``torch.mm`` roof over the same layer shapes."""
+plain ``torch.mm`` roof over the same layer shapes (``bench.roof``)."""
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
-from collections.abc import Callable, Sequence
 
 import torch
 
 from ebcadrl.bench.options import PRECISIONS, BenchOptions
+from ebcadrl.bench.roof import matmul_roof, sarl_flops, sarl_layer_shapes
 from ebcadrl.bench.timing import progress, record, sync, time_rates
 from ebcadrl.config import Config
 from ebcadrl.models.compiled import FrozenValueNetwork
-from ebcadrl.models.features import state_chunks
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
 from ebcadrl.models.sarl import SARL
 from ebcadrl.runtime import bfloat16_unsupported
 from ebcadrl.training.builders import make_env, make_lookahead, make_value_network
-
-
-def sarl_layer_shapes(net: SARL, states: int, entities: int) -> list[tuple[int, int, int]]:
-    """The matrix products of ``net`` on ``states`` joint states of ``entities`` slots, as
-    ``(rows, in, out)`` triples in the order the forward pass runs them, chunked as ``SARL.forward``
-    chunks its input (``chunk_rows`` entity rows per chunk, whole joint states).
-
-    Per chunk of ``e`` states (``e·N`` entity rows): φ_g (mlp1), ψ_α's first layer on g_i and (with the
-    global state) once per state on g_m, ψ_α's other layers, ψ_h (mlp2) but its last layer, which
-    runs once per state on the attention-weighted sum; then f_v (mlp3) once on all states. Absent
-    entity slots are computed like present ones, so they count.
-    """
-    chunks = [c.stop - c.start for c in state_chunks(states, net.chunk_rows, entities)]
-    g_dim = net.mlp1[-1].out_features
-    a0 = net.attention[0]
-    shapes: list[tuple[int, int, int]] = []
-    for e in chunks:
-        rows = e * entities
-        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp1]
-        shapes.append((rows, g_dim, a0.out_features))
-        if net.with_global_state:
-            shapes.append((e, g_dim, a0.out_features))
-        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.attention[1:]]
-        shapes += [(rows, layer.in_features, layer.out_features) for layer in net.mlp2[:-1]]
-        shapes.append((e, net.mlp2[-1].in_features, net.mlp2[-1].out_features))
-    shapes += [(states, layer.in_features, layer.out_features) for layer in net.mlp3]
-    return shapes
-
-
-def sarl_flops(net: SARL, states: int, entities: int) -> tuple[int, int]:
-    """FLOPs of ``net`` on ``states`` joint states of ``entities`` slots: ``(matmul, total)``.
-
-    matmul: 2·in·out per row of every Linear (``sarl_layer_shapes``). total adds the pooling products:
-    the masked mean of g_i (2·N·G per state, with the global state) and the attention-weighted sum of
-    ψ_h's last hidden layer (2·N·H per state). Biases, ReLUs, the softmax and the feature construction
-    are not counted. For EB-CADRL (17 → …, paper widths) and N = 27 that is 10.39 + 0.022 MFLOP per
-    joint state.
-    """
-    matmul = sum(2 * r * i * o for r, i, o in sarl_layer_shapes(net, states, entities))
-    g_dim, c_dim = net.mlp1[-1].out_features, net.mlp2[-1].in_features
-    pooling = 2 * entities * c_dim + (2 * entities * g_dim if net.with_global_state else 0)
-    return matmul, matmul + states * pooling
-
-
-def matmul_roof(shapes: Sequence[tuple[int, int, int]], dtype: torch.dtype,
-                device: torch.device) -> tuple[Callable[[], None], int]:
-    """Plain ``torch.mm`` over ``shapes`` (``(rows, in, out)``, run in order) in ``dtype`` on random
-    inputs: what the same matrix products achieve without the network around them. Returns the
-    function that runs them once (under inference mode) and its FLOPs."""
-    gen = torch.Generator().manual_seed(0)
-    xs = {(r, i): torch.randn(r, i, generator=gen).to(device, dtype) for r, i, _ in shapes}
-    ws = {(i, o): (torch.randn(i, o, generator=gen) / math.sqrt(i)).to(device, dtype)
-          for _, i, o in shapes}
-
-    def run() -> None:
-        with torch.inference_mode():
-            for r, i, o in shapes:
-                torch.mm(xs[(r, i)], ws[(i, o)])
-
-    return run, sum(2 * r * i * o for r, i, o in shapes)
 
 
 class ForwardTimer:

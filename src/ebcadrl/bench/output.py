@@ -25,8 +25,8 @@ def _note(rec: dict) -> str:
         return f"{how}, frozen weights; " + _plain_note(rec)
     if rec["name"] in ("train_env_steps_per_s", "train_run_env_steps_per_s") and rec.get("compiled_acting"):
         return "compiled updates and acting; " + _plain_note(rec)
-    if rec["name"] in ("updates_per_s", "train_env_steps_per_s", "train_run_env_steps_per_s") and rec.get(
-            "compiled"):
+    if rec["name"] in ("updates_per_s", "update_gflops", "update_matmul_roof_gflops", "train_env_steps_per_s",
+                       "train_run_env_steps_per_s") and rec.get("compiled"):
         return "compiled updates; " + _plain_note(rec)
     return _plain_note(rec)
 
@@ -42,7 +42,10 @@ def _plain_note(rec: dict) -> str:
             return f"RVO2 not timed in this run{lines}"
         return f"×{rec['vs_rvo2']:.2f} RVO2 (same run){lines}"
     if "roof_fraction" in rec:
-        return f"{rec['roof_fraction']:.0%} of mm roof; {rec['network_gflops']:.3g} inside the network"
+        inside = f"; {rec['network_gflops']:.3g} inside the network" if "network_gflops" in rec else ""
+        return f"{rec['roof_fraction']:.0%} of mm roof{inside}"
+    if rec["name"] == "update_matmul_roof_gflops":
+        return "torch.mm over the update's forward and backward products"
     if "network_share" in rec:
         return f"{rec['network_share']:.0%} of the time in the network"
     if "reset_fraction" in rec:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import statistics
 import tempfile
 import threading
 import time
@@ -12,9 +13,13 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import torch
+
 from ebcadrl.bench.options import BenchOptions
-from ebcadrl.bench.timing import progress, record, time_rate
+from ebcadrl.bench.roof import matmul_roof, sarl_update_flops, sarl_update_shapes
+from ebcadrl.bench.timing import progress, record, time_rate, time_rates
 from ebcadrl.config import Config
+from ebcadrl.models.sarl import SARL
 from ebcadrl.training.builders import build_trainer
 
 
@@ -133,14 +138,36 @@ def fill_replay(trainer, size: int) -> int:
     return len(replay)
 
 
-def bench_updates(trainer, opts: BenchOptions) -> dict:
+def bench_updates(trainer, opts: BenchOptions) -> list[dict]:
     """SGD updates/s of ``Trainer._update`` (sample a batch, V-learning loss, backward, SGD step,
-    target-updater step) at the configured batch size on a filled replay buffer."""
+    target-updater step) at the configured batch size on a filled replay buffer; for the SARL-type
+    networks also the update's achieved GFLOP/s (``roof.sarl_update_flops`` per update) against the
+    ``torch.mm`` roof of its own forward and backward products in ``algo.precision``, timed in repeats
+    alternating with the updates' (``roof_fraction``: the median over those rounds of each round's
+    fraction)."""
     held = fill_replay(trainer, opts.replay_fill)
-    rate, info = time_rate(trainer._update, 1, opts)
-    a = trainer.cfg.algo
-    return record("updates_per_s", a.batch_size, rate, "updates/s", opts, a.precision, compiled=a.compile,
-                  replay_size=held, labels=a.labels, **info)
+    a, net = trainer.cfg.algo, trainer.value_network
+    common = {"compiled": a.compile, "replay_size": held, "labels": a.labels}
+    if not isinstance(net, SARL):
+        rate, info = time_rate(trainer._update, 1, opts)
+        return [record("updates_per_s", a.batch_size, rate, "updates/s", opts, a.precision, **common, **info)]
+    entities = trainer.train_env.num_entities
+    target_states = a.batch_size if a.labels == "sample" else 0
+    _, flops = sarl_update_flops(net, a.batch_size, entities, target_states)
+    roof_run, roof_flops = matmul_roof(sarl_update_shapes(net, a.batch_size, entities, target_states),
+                                       getattr(torch, a.precision), opts.device)
+    (rate, info), (roof_rate, roof_info) = time_rates([(trainer._update, 1), (roof_run, 1)], opts)
+    fraction = statistics.median(flops * u / (roof_flops * r)
+                                 for u, r in zip(info.pop("rates"), roof_info["rates"], strict=True))
+    roof = roof_flops * roof_rate / 1e9
+    return [
+        record("updates_per_s", a.batch_size, rate, "updates/s", opts, a.precision, **common, **info),
+        record("update_gflops", a.batch_size, flops * rate / 1e9, "GFLOP/s", opts, a.precision,
+               compiled=a.compile, flops_per_update=flops, entities=entities, roof_gflops=roof,
+               roof_fraction=fraction),
+        record("update_matmul_roof_gflops", a.batch_size, roof, "GFLOP/s", opts, a.precision,
+               compiled=a.compile, spread=roof_info["spread"]),
+    ]
 
 
 def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict:
@@ -226,7 +253,7 @@ def run_train(opts: BenchOptions) -> list[dict]:
         loops = []
         for j, epsilon in enumerate(epsilons):
             updates, loop = _train_once(replace(opts, epsilon=epsilon), num_envs, measure_updates=k == j == 0)
-            records += [updates] if updates else []
+            records += updates
             loops.append(loop)
         records += loops
         if opts.schedule >= 2:
@@ -237,8 +264,8 @@ def run_train(opts: BenchOptions) -> list[dict]:
     return records
 
 
-def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tuple[dict | None, dict]:
-    """Build a trainer and imitate; return its updates/s record (``measure_updates``; else None) and
+def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tuple[list[dict], dict]:
+    """Build a trainer and imitate; return its update records (``measure_updates``; else none) and
     its training-loop record."""
     with tempfile.TemporaryDirectory(prefix="ebcadrl-bench-") as run_dir:
         trainer = build_trainer(train_config(opts, num_envs), Path(run_dir))
@@ -247,11 +274,13 @@ def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tup
         imitation_s = time.perf_counter() - t0
         progress("train", f"B={num_envs}: imitation ({num_envs} episodes, "
                           f"{trainer.cfg.algo.il_epochs} epoch): {imitation_s:.1f} s")
-        updates = None
+        updates = []
         if measure_updates:
             updates = bench_updates(trainer, opts)
-            progress("train", f"updates (batch {updates['batch']}): {updates['value']:.3g} updates/s "
-                     f"(replay {updates['replay_size']})")
+            roof = (f", {updates[1]['value']:.3g} GFLOP/s, {updates[1]['roof_fraction']:.0%} of its mm roof "
+                    f"{updates[2]['value']:.3g}" if len(updates) > 1 else "")
+            progress("train", f"updates (batch {updates[0]['batch']}): {updates[0]['value']:.3g} updates/s"
+                     f"{roof} (replay {updates[0]['replay_size']})")
         else:
             fill_replay(trainer, opts.replay_fill)
         eps = "the schedule's start" if opts.epsilon is None else f"ε {opts.epsilon:.3g}"
