@@ -252,3 +252,23 @@ def test_cuda_without_cuda_is_refused_before_the_run_dir_is_touched(tmp_path):
     assert not (tmp_path / "run" / "config.yaml").exists()
     with pytest.raises(ValueError, match="trainer.device must be auto, cpu, cuda or cuda:N"):
         resolve_device("gpu")
+
+
+def test_an_output_folder_that_cannot_be_made_is_refused_naming_the_key(tmp_path):
+    from ebcadrl.training.output_location import OutputLocationCheck, output_location_problem
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    assert output_location_problem(a_file) == f"{a_file} is a file, not a folder"
+    assert output_location_problem(a_file / "run" / "x") == f"{a_file} is a file, not a folder"
+    assert output_location_problem(tmp_path / "new" / "run") is None and (tmp_path / "new" / "run").is_dir()
+    if Path("/proc").is_dir():  # a folder nothing can be made in, even by root
+        assert output_location_problem("/proc/ebcadrl/run").startswith("cannot create it")
+    sweep = OmegaConf.create({"hydra": {"sweep": {"dir": str(a_file / "sweep")}}})
+    with pytest.raises(SystemExit, match=r"hydra\.sweep\.dir=.*a_file is a file, not a folder; choose"):
+        OutputLocationCheck().on_multirun_start(config=sweep)
+    # from the command line: one line naming the key, before Hydra's job runner would trace back
+    proc = train_cli(*TINY, f"hydra.run.dir={a_file}")
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith(f"ebcadrl: hydra.run.dir={a_file}: ")
+    assert a_file.read_text() == "not a folder"

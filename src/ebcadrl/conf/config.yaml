@@ -21,6 +21,8 @@ hydra:
   # command leaves the run's record untouched (training/run_dir.py)
   output_subdir: null
   callbacks:
+    output_location:  # a run or sweep folder that cannot be made is refused in one line (first)
+      _target_: ebcadrl.training.output_location.OutputLocationCheck
     sweep_failures:  # a failed sweep job is reported, the others run; the sweep then exits non-zero
       _target_: ebcadrl.training.sweeps.SweepFailures
   job:
