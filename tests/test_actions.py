@@ -1,4 +1,4 @@
-"""The 81-action holonomic set (DESIGN §3.4)."""
+"""The 81-action holonomic set (docs/design.md §3.4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Swept closest approach and per-type minima (DESIGN §3.5)."""
+"""Swept closest approach and per-type minima (docs/design.md §3.5)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""One-step lookahead (DESIGN §4): parity with the authors' recorded lookahead, batching, crowd models,
-terminal bootstrapping, precision and use as a TorchRL policy."""
+"""One-step lookahead (docs/design.md §4): parity with the authors' recorded lookahead, batching, crowd
+models, terminal bootstrapping, precision and use as a TorchRL policy."""
 
 from __future__ import annotations
 
@@ -28,10 +28,11 @@ DISCOUNT = 0.9 ** (DT * V_PREF)
 NUM_ACTIONS = 81
 EB_CADRL_CKPT = "eb-cadrl_rl_model_val_state_dict.pt"
 
-# Network values: README "about 1e-6 relative on float32 CPU" on values up to ~1.
+# Network values: data/reference/ebcadrl/README.md, "about 1e-6 relative on float32 CPU", on values
+# up to ~1.
 VALUE_TOL = 1e-5
-# README: re-batched forward passes move the last bits, so a different argmax is accepted only when the
-# top two values are this close.
+# data/reference/ebcadrl/README.md: re-batched forward passes move the last bits, so a different argmax
+# is accepted only when the top two values are this close.
 TIE_TOL = 1e-6
 
 
@@ -172,7 +173,7 @@ def test_lookahead_next_values_and_values(recorded, recorded_lookahead):
 
 def test_lookahead_rewards_differ_from_the_release_only_by_its_sweep(recorded, recorded_lookahead):
     """Scored with the release's sweep (each human from ``humans_before`` along its old velocity), our
-    reward reproduces all 9,720 recorded lookahead rewards; ours (the ORCA step, DESIGN §3.5) differs
+    reward reproduces all 9,720 recorded lookahead rewards; ours (the ORCA step, docs/design.md §3.5) differs
     only on candidates whose swept distance differs.
 
     No recorded candidate collides, succeeds or times out, so the time convention (start vs. end of

@@ -1,4 +1,4 @@
-"""Metrics (DESIGN §6): the episode tracker, CSV records and the aggregates with their intervals."""
+"""Metrics (docs/design.md §6): the episode tracker, CSV records and the aggregates with their intervals."""
 
 from __future__ import annotations
 

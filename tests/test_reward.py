@@ -1,4 +1,4 @@
-"""The reward functions (DESIGN §3.5, paper eq. reward_function) with hand-computed numbers.
+"""The reward functions (docs/design.md §3.5, paper eq. reward_function) with hand-computed numbers.
 
 Defaults in these tests: Δt = 0.25 s, t_max = 35 s, d_max = 10 m, robot radius 0.3 m. Rewards are
 float32, so O(1) values are compared to 1e-6.

@@ -33,7 +33,7 @@ CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 
 @dataclass
 class AlgoConfig:
-    """Imitation learning then Parallel Deep V-learning (paper §3.3, DESIGN §5). Episode counts are
+    """Imitation learning then Parallel Deep V-learning (paper §3.3, docs/design.md §5). Episode counts are
     finished episodes over all parallel envs."""
 
     gamma: float = 0.9  # per second of travel at v_pref: the per-step discount is gamma ** (dt * v_pref)

@@ -1,4 +1,4 @@
-"""Evaluation metrics (DESIGN §6, paper §4.2): per-episode records and their aggregates.
+"""Evaluation metrics (docs/design.md §6, paper §4.2): per-episode records and their aggregates.
 
 Three layers, independent of any training or evaluation loop:
 

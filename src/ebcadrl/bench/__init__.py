@@ -1,4 +1,4 @@
-"""``python -m ebcadrl.bench [sim|lookahead|train|eval|all]``: throughput of the pipeline (DESIGN §9).
+"""``python -m ebcadrl.bench [sim|lookahead|train|eval|all]``: throughput of the pipeline (docs/design.md §9).
 
 Sections (each prints a table and adds records to ``--json``):
 

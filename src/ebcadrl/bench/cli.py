@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(
         prog="python -m ebcadrl.bench",
-        description="Throughput of the EB-CADRL pipeline (DESIGN §9): ORCA and env steps, lookahead "
+        description="Throughput of the EB-CADRL pipeline (docs/design.md §9): ORCA and env steps, lookahead "
                     "decisions, SGD updates, end-to-end training and evaluation env-steps, each beside "
                     "the B = 1 figure. Progress goes to stderr, tables to stdout.",
     )

@@ -19,8 +19,8 @@ MODEL_NAMES = ("sarl", "cadrl", "lstm_rl")
 
 @dataclass
 class ModelConfig:
-    """Value network (DESIGN §4). EB-CADRL = ``sarl`` with ``entity_type: true``; SARL, SARL-GP and the
-    "no type" ablation = ``sarl`` with ``entity_type: false``.
+    """Value network (docs/design.md §4). EB-CADRL = ``sarl`` with ``entity_type: true``; SARL, SARL-GP
+    and the "no type" ablation = ``sarl`` with ``entity_type: false``.
 
     name: ``sarl`` | ``cadrl`` | ``lstm_rl``.
     entity_type: append the 4-way entity-type one-hot to the 13 robot-centric features (17 inputs).

@@ -1,4 +1,4 @@
-"""Robot-centric joint-state features (DESIGN §4, CrowdNav's ``rotate``).
+"""Robot-centric joint-state features (docs/design.md §4, CrowdNav's ``rotate``).
 
 Every entity row describes the pair (robot, entity i) in a frame centred on the robot whose x-axis
 points from the robot to its goal::

@@ -1,4 +1,5 @@
-"""The ORCA-driven robot: the imitation-learning demonstrator and the non-learned baseline (DESIGN §4).
+"""The ORCA-driven robot: the imitation-learning demonstrator and the non-learned baseline
+(docs/design.md §4).
 
 The robot is one more ORCA agent that sees every present entity (static discs included; walls as their
 view discs, not yet as polygons), heads for its goal at ``v_pref`` and keeps a safety space of 0.15 m.

@@ -1,4 +1,4 @@
-"""The robot's discrete action set (DESIGN §3.4)."""
+"""The robot's discrete action set (docs/design.md §3.4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Entity types and their attribute distributions (DESIGN §3.1).
+"""Entity types and their attribute distributions (docs/design.md §3.1).
 
 Entities of a scene are laid out in fixed *type slots*: all adult slots first, then bicycles, children,
 obstacles, and finally the discs of wall chains (type OBSTACLE). A slot whose entity is absent in a given

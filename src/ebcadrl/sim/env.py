@@ -1,4 +1,4 @@
-"""``CrowdNavEnv``: a batched TorchRL environment of a robot crossing an ORCA crowd (DESIGN §3).
+"""``CrowdNavEnv``: a batched TorchRL environment of a robot crossing an ORCA crowd (docs/design.md §3).
 
 One instance simulates ``B`` independent scenes at once (``batch_size=[B]``); every step runs one
 batched ORCA solve for all entities of all scenes. The observation carries the *oracle preview*: the
@@ -41,7 +41,7 @@ SPLITS = ("train", "val", "test")
 
 @dataclass
 class OrcaConfig:
-    """ORCA parameters of the moving entities (RVO2's names; DESIGN §3.3)."""
+    """ORCA parameters of the moving entities (RVO2's names; docs/design.md §3.3)."""
 
     neighbor_dist: float = 10.0
     max_neighbors: int = 10

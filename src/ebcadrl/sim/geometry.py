@@ -1,5 +1,5 @@
 """Swept closest approach between discs, and of a moving disc to static axis-aligned rectangles (walls),
-and per-type minimum distances (DESIGN §3.5).
+and per-type minimum distances (docs/design.md §3.5).
 
 Broadcasting convention for ``swept_surface_distance``: the entity arguments ``b0``/``b1`` are
 ``[..., N, 2]``. The robot arguments ``a0``/``a1`` either

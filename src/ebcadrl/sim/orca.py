@@ -1,6 +1,6 @@
 """Batched ORCA: RVO2's agent-agent algorithm for every agent of every environment at once.
 
-The computation follows ``notes/orca.md`` (RVO2 2.0 as bundled in Python-RVO2) step by step, in float32 and
+The computation follows ``docs/orca.md`` (RVO2 2.0 as bundled in Python-RVO2) step by step, in float32 and
 in RVO2's order of operations, and reproduces the reference trajectories bit for bit where distances do not
 tie exactly:
 

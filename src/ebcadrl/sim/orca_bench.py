@@ -1,4 +1,4 @@
-"""Throughput of the batched ORCA step on the default 27-entity scene (DESIGN §9).
+"""Throughput of the batched ORCA step on the default 27-entity scene (docs/design.md §9).
 
 ``python -m ebcadrl.sim.orca_bench [--walls W]`` prints one record per batch size (``--walls``: W random
 3 m x 1 m walls per scene, avoided as RVO2 polygon obstacles).

@@ -8,7 +8,7 @@ split point). Both are emulated in float32 with RVO2's operation order, so the e
 are RVO2's. The result is an ``ObstacleSet`` of tensors, padded to the same number of edges per scene.
 
 ``obstacle_lines`` is, for every agent at once, the obstacle part of RVO2's ``computeNeighbors`` and
-``computeNewVelocity`` (notes/orca.md §8):
+``computeNewVelocity`` (docs/orca.md §8):
 
 * neighbours: the edges whose line has the agent strictly on its right (outside, for counter-clockwise
   polygons), within ``(timeHorizonObst * maxSpeed + radius)²`` by point-to-segment squared distance, and

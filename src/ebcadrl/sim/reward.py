@@ -1,7 +1,7 @@
 """The reward functions: EB-CADRL (paper §3.1), SARL (CrowdNav) and SARL-GP, one batched code path.
 
 The same ``RewardFunction`` serves the environment (batch ``[B]``) and the one-step lookahead
-(``[B, A]``); see DESIGN §3.5 for the branch table.
+(``[B, A]``); see docs/design.md §3.5 for the branch table.
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ class RewardOutcome(NamedTuple):
 
 
 class RewardFunction:
-    """Batched reward, first matching branch wins (DESIGN §3.5):
+    """Batched reward, first matching branch wins (docs/design.md §3.5):
 
     1. t ≥ t_max and not at goal → R_prox (or ``timeout`` without proximity); TIMEOUT
     2. d_min ≤ 0 → R_coll(e*) (+ R_prox); COLLISION

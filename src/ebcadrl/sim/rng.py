@@ -1,4 +1,4 @@
-"""Counter-based random numbers in pure torch integer ops (DESIGN §3.2, seeds).
+"""Counter-based random numbers in pure torch integer ops (docs/design.md §3.2, seeds).
 
 Every number is a pure function of ``(seed, *counters)``: the 64-bit seed and then each counter are
 absorbed into a 32-bit state by a xor followed by the ``lowbias32`` integer finaliser (an avalanche

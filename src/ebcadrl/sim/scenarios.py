@@ -1,4 +1,4 @@
-"""Batched scene sampling: square and circle crossing, obstacles, walls, split seeds (DESIGN §3.2).
+"""Batched scene sampling: square and circle crossing, obstacles, walls, split seeds (docs/design.md §3.2).
 
 A scene is the robot's start and goal plus, for every entity slot (``slot_layout``), whether it is
 present, its start, goal, radius and preferred speed. Scene ``k`` is a pure function of

@@ -1,4 +1,4 @@
-"""Atomic checkpoints: everything a killed run needs to continue exactly (DESIGN §5.3, §10)."""
+"""Atomic checkpoints: everything a killed run needs to continue exactly (docs/design.md §5.3, §10)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The one logger factory (DESIGN §7): W&B (offline by default), CSV, TensorBoard or none."""
+"""The one logger factory (docs/design.md §7): W&B (offline by default), CSV, TensorBoard or none."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-# The paper's 11 m square crossing (DESIGN §3.2); robot (0, -5) -> (0, 5), invisible to the crowd.
+# The paper's 11 m square crossing (docs/design.md §3.2); robot (0, -5) -> (0, 5), invisible to the crowd.
 num_envs: 64
 time_step: 0.25
 time_limit: 35.0
@@ -10,7 +10,7 @@ scenario:
   square_width: 11.0
   circle_radius: 4.0
   spawn_margin: 0.1
-  walls:  # axis-aligned rectangles (README "Walls"); count 0: none
+  walls:  # axis-aligned rectangles (docs/design.md §3.2, walls); count 0: none
     count: 0
     length: 3.0
     width: 1.0
