@@ -65,9 +65,9 @@ class AlgoConfig:
     # of the SGD updates, imitation's included: float32 or bfloat16 (autocast; weights stay float32),
     # or auto: bfloat16 where the device computes it natively, else float32 (runtime.choose_precision)
     precision: str = "auto"
-    # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: ~1.5x the
-    # updates/s in bfloat16 on a CPU (with the UnfuseAddmm pass), nothing measurable in float32; the
-    # first update compiles (~20 s)
+    # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: it pays in
+    # bfloat16 on a CPU (with the UnfuseAddmm pass), not in float32; the first update compiles
+    # (docs/compilation.md, docs/performance.md)
     compile: bool = False
 
 

@@ -7,7 +7,7 @@ CUDA device that supports it. Elsewhere PyTorch emulates it, many times slower t
 
 The batched simulator allocates and frees many mid-sized temporaries per step. glibc's default
 thresholds hand such blocks back to the kernel (``munmap``/trim) and fault them in again on the next
-step: at B = 256 that was ~1100 page faults per ORCA step. ``tune_allocator`` raises the mmap and
+step (docs/performance.md counts the page faults). ``tune_allocator`` raises the mmap and
 trim thresholds to keep them in the heap (as ``MALLOC_MMAP_THRESHOLD_``/``MALLOC_TRIM_THRESHOLD_`` do).
 """
 

@@ -143,7 +143,7 @@ class FrozenValueNetwork(_ChunkedCompiled):
     ``kernel`` (``frozen_kernel``): ``inductor`` flattens the input to ``[E, N, F]`` and runs it
     through ``torch.compile`` in chunks of ``chunk_rows // N`` joint states, the last chunk shorter
     (``network`` must value each joint state on its own; every value network here does). Each new
-    chunk shape compiles once (about 10–20 s on a CPU): a lookahead over B envs needs two, and the full
+    chunk shape compiles once (seconds on a CPU): a lookahead over B envs needs two, and the full
     chunk is shared by every B. ``amx`` packs the weights for the fused kernel (``AmxSarl``), which
     compiles nothing per shape. Call it under ``torch.no_grad()`` or ``torch.inference_mode()`` (the
     lookahead does). Attributes the lookahead reads from value networks (``entity_type``) are
@@ -163,9 +163,9 @@ class FrozenValueNetwork(_ChunkedCompiled):
             self._compiled = torch.compile(_CastInputs(frozen, self.dtype), dynamic=False)
 
     def refreeze(self, network: nn.Module) -> None:
-        """Take ``network``'s current weights (same architecture): the AMX kernel repacks them (about
-        4 ms for the paper-size network). An Inductor copy has its weights compiled into its
-        graphs; build a new ``FrozenValueNetwork`` instead (``RuntimeError``)."""
+        """Take ``network``'s current weights (same architecture): the AMX kernel repacks them, cheap
+        against a round of updates (docs/performance.md). An Inductor copy has its weights compiled into
+        its graphs; build a new ``FrozenValueNetwork`` instead (``RuntimeError``)."""
         if self._amx is None:
             raise RuntimeError("refreeze needs kernel='amx': an Inductor graph has its weights compiled in")
         with torch.no_grad():
@@ -187,8 +187,8 @@ class FrozenValueNetwork(_ChunkedCompiled):
             # a new shape); `torch.compile(options={"freezing": True})` does not reach that check (torch
             # 2.13), so the weights would stay graph inputs and nothing would be packed or fused.
             stack.enter_context(inductor_config.patch(freezing=True))
-            # The graph's wrapper in C++ rather than Python: a chunk runs ~20 kernels, and their
-            # calls from Python cost ~5% of a bfloat16 chunk (float32 chunks are slow enough not to
-            # notice). Each new shape compiles ~2 s longer.
+            # The graph's wrapper in C++ rather than Python: a chunk runs a few tens of kernels, and
+            # their calls from Python cost a measurable share of a bfloat16 chunk (float32 chunks are
+            # slow enough not to notice). Each new shape compiles a little longer.
             stack.enter_context(inductor_config.patch(cpp_wrapper=True))
         return stack

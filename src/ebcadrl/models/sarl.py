@@ -89,12 +89,13 @@ def entity_weighted_sum(weights: torch.Tensor, values: torch.Tensor) -> torch.Te
 
     * without gradients (acting, evaluation) and N ≤ 64, unrolled over the N slots: one elementwise
       kernel over ``[E, D]``, where a ``bmm`` is E tiny products and a reduction over the middle axis a
-      strided loop, each about twice as slow (in the bfloat16 lookahead the two entity sums took a
-      tenth of the network's time);
+      strided loop, both slower;
     * with gradients (compiled updates), a broadcast product summed over the slots: its backward is
       a broadcast product and a row reduction. A ``bmm``'s backward became two fused kernels with a
-      strided inner loop that cost 6.4 ms of a 21 ms bfloat16 update on the paper-size network; the
-      unrolled form's backward made the updates 11% slower than the ``bmm``.
+      strided inner loop, a large share of a bfloat16 update on the paper-size network; the unrolled
+      form's backward made the updates slower than the ``bmm``.
+
+    The measurements behind both: docs/performance.md (the diary, commits 07e44f2 and a3866d0).
     """
     n = values.shape[1]
     if not torch.compiler.is_compiling():
@@ -150,8 +151,9 @@ class SARL(nn.Module):
         ``[..., N]`` (0 for absent entities, rows sum to 1 when any entity is present)."""
         x, mask, lead = flatten_rows(features, present, self.input_dim, "SARL")
         e, n, _ = x.shape
-        # Large inputs (a lookahead over many envs) run in chunks of whole joint states: 1.5x faster
-        # at 256 × 81 joint states. Same function; only the last float bit may differ from one pass.
+        # Large inputs (a lookahead over many envs) run in chunks of whole joint states, whose
+        # intermediates stay in cache (docs/performance.md). Same function; only the last float bit
+        # may differ from one pass.
         chunks = state_chunks(e, self.chunk_rows, n)
         if len(chunks) <= 1:
             crowd, weights = self._crowd(x, mask)
@@ -172,7 +174,7 @@ class SARL(nn.Module):
         """Crowd vectors ``c [E, C]`` and attention weights ``[E, N]`` of flattened rows ``x [E, N, F]``."""
         e, n, f = x.shape
         # Per-entity layers run on 2-D [E·N, ·] tensors: Linear then uses addmm, whose bias handling
-        # is cheaper than the matmul + broadcast add it does on 3-D inputs (2x in bfloat16).
+        # is cheaper than the matmul + broadcast add it does on 3-D inputs (most of all in bfloat16).
         g = run_mlp(self.mlp1, zero_absent(x, mask).reshape(e * n, f), last_relu=True)  # [E·N, G]
         g_dim = g.shape[-1]
 
@@ -192,9 +194,8 @@ class SARL(nn.Module):
         weights = torch.softmax(filled, dim=-1).masked_fill(~mask, 0.0)  # [E, N]
 
         # ψ_h's last layer is linear, so it commutes with the weighted sum and runs once per joint
-        # state on Σ_i w_i z_i instead of on every entity row: a tenth of the network's FLOPs (float32
-        # lookahead 10% faster, bfloat16 frozen 5%). Its bias enters as b·Σ_i w_i: 0 when no entity is
-        # present.
+        # state on Σ_i w_i z_i instead of on every entity row: a tenth of the network's FLOPs. Its bias
+        # enters as b·Σ_i w_i: 0 when no entity is present.
         z = run_mlp(self.mlp2[:-1], g, last_relu=True).view(e, n, -1)  # [E, N, H]
         pooled = entity_weighted_sum(weights, z)  # [E, H]
         last = self.mlp2[-1]

@@ -49,7 +49,7 @@ class OrcaConfig:
     time_horizon_obst: float = 5.0  # s, RVO2's timeHorizonObst for walls (CrowdNav's 5)
     safety_space: float = 0.0
     static_responsibility: str = "full"
-    compile: bool = False  # torch.compile the ORCA step: same bits, ~1.9x on one CPU thread, ~1 min to build
+    compile: bool = False  # torch.compile the ORCA step: same bits, faster, compiled once per process
 
 
 @dataclass

@@ -452,10 +452,10 @@ def orca_velocities(
     shared by every scene), avoided as RVO2 does (obstacle lines first, hard in LP3), with
     ``time_horizon_obst`` (s; float or ``[..., N]``, required with obstacles). Without obstacles the
     result is bit for bit the same as before they existed.
-    ``compile``: run the step through ``torch.compile`` (see the module notes): the same bits, about 1.9x
-    the agent-steps/s on one CPU thread at B = 256 and ~2x more with two (Inductor's loops use OpenMP),
-    after a compilation of about a minute per process the first time (Inductor's disk cache makes later
-    processes start in seconds) and ~20 s per new block shape.
+    ``compile``: run the step through ``torch.compile`` (see the module notes): the same bits, more
+    agent-steps/s, and more again with two threads (Inductor's loops use OpenMP), after a compilation
+    per process the first time (Inductor's disk cache makes later processes start faster) and per new
+    block shape (docs/performance.md).
 
     Returns the new velocity, float32 ``[..., N, 2]``. Integrate with ``p + v * time_step``.
     """
@@ -711,7 +711,7 @@ def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd
 @functools.cache
 def _compiled_block_lp2():
     """``_block_lp2`` (fused, masked) through ``torch.compile``: one graph per block shape (static shapes
-    vectorise better here than symbolic ones, ~20% faster)."""
+    vectorise better here than symbolic ones)."""
     return torch.compile(functools.partial(_block_lp2, fused=True, lazy=False), dynamic=False)
 
 

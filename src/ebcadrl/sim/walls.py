@@ -39,6 +39,6 @@ def max_wall_edges(count: int) -> int:
 def wall_obstacles(center: Tensor, half_size: Tensor) -> ObstacleSet:
     """RVO2's processed obstacles of each scene's walls: ``center``, ``half_size`` ``[B, W, 2]`` (m) →
     an ``ObstacleSet`` of batch ``[B]`` with ``max_wall_edges(W)`` edge slots, on ``center``'s device
-    (built on the host, ~1 ms per scene: once per layout)."""
+    (built on the host, once per layout)."""
     obstacles = polygon_obstacles(wall_polygons(center, half_size))
     return obstacles.padded(max_wall_edges(center.shape[-2]))

@@ -177,8 +177,9 @@ def _assemble_trainer(cfg: Config, run_dir: Path, train_env: EnvBase, device: to
     )
     value_network = make_value_network(cfg, device)
     # policy.compile: where the AMX kernel runs, act, validate and test through a frozen snapshot of
-    # the weights, repacked (~4 ms) after every round of updates and at each evaluation, ~2x faster
-    # than the live bfloat16 graph; elsewhere through the compiled live network, which sees every update
+    # the weights, repacked after every round of updates and at each evaluation (cheap against a round
+    # of updates), which runs faster than the live bfloat16 graph (docs/performance.md); elsewhere
+    # through the compiled live network, which sees every update
     acting = value_network
     if cfg.policy.compile and frozen_kernel(value_network, cfg.policy.precision, cfg.policy.kernel) == "amx":
         acting = FrozenValueNetwork(value_network, cfg.policy.precision, kernel="amx")
@@ -194,8 +195,8 @@ def _assemble_trainer(cfg: Config, run_dir: Path, train_env: EnvBase, device: to
     ).to(device)
     updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
     # algo.compile's updates also take PyTorch's fused SGD kernel: one pass over the parameters
-    # instead of a few ops per tensor (about 0.6 ms of a 15-ms bfloat16 update). The same step; only
-    # its last float bit may differ from the per-tensor loop, as the compiled loss's may from eager.
+    # instead of a few ops per tensor (docs/performance.md). The same step; only its last float bit
+    # may differ from the per-tensor loop, as the compiled loss's may from eager.
     optimizer = torch.optim.SGD(loss.parameters(), lr=a.lr, momentum=a.momentum, fused=a.compile)
     identity = run_identity(cfg.method, job_type="train", hydra=hydra, sweep=sweep_group,
                             group=cfg.logger.group)

@@ -3,10 +3,9 @@
 ``UnfuseAddmm`` rewrites every plain ``addmm(bias, x, w)`` of a compiled graph into ``mm(x, w) + bias``,
 so that Inductor fuses the bias add into the elementwise kernel that follows anyway (ReLU, its
 backward, the bfloat16 cast). On a CPU, oneDNN's ``addmm`` copies the bias into the output and then
-accumulates onto it: one more write and read of every ``[rows, width]`` output (25–290 µs per layer
-of the paper-size network at batch 100). Inductor does this rewrite itself only on GPUs
-(``should_prefer_unfused_addmm``). Measured with one CPU thread, interleaved medians: 13.65 → 12.37 ms
-per compiled forward + backward of the network, 17.1 → 15.7 ms per whole ``Trainer`` update.
+accumulates onto it: one more write and read of every ``[rows, width]`` output. Inductor does this
+rewrite itself only on GPUs (``should_prefer_unfused_addmm``). What it saves per layer and per update:
+docs/performance.md (the diary, commit 4ac2bbf).
 """
 
 from __future__ import annotations

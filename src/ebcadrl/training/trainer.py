@@ -159,9 +159,9 @@ class Trainer:
         self._loss_value = self._loss_value_eager
         if cfg.algo.compile:
             # Replay batches all have one shape; a static graph stays static (dynamo turns a graph
-            # dynamic when it sees a second shape, and the dynamic one ran 1.4x slower here).
+            # dynamic when it sees a second shape, and the dynamic one ran slower: docs/performance.md).
             # Nothing swaps the loss's modules or their attributes after the build (weights change in
-            # place), so the guards on them are skipped: about 0.5 ms of each update's cache lookup.
+            # place), so the guards on them are skipped, and with them part of each update's cache lookup.
             options = {"guard_filter_fn": torch.compiler.skip_guard_on_all_nn_modules_unsafe}
             if self._update_autocast and device.type == "cpu":  # measured there (inductor_passes)
                 options["post_grad_custom_post_pass"] = UnfuseAddmm()

@@ -31,4 +31,4 @@ orca:
   time_horizon_obst: 5.0  # s, for walls (RVO2's timeHorizonObst)
   safety_space: 0.0
   static_responsibility: full
-  compile: false  # torch.compile the ORCA step (same bits, ~1.9x on one thread, ~1 min to build)
+  compile: false  # torch.compile the ORCA step (same bits, faster; compiled once per process)

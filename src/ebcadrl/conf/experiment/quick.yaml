@@ -1,5 +1,5 @@
 # @package _global_
-# A first look on a laptop CPU (about 15 minutes on one core of a 2-core machine): EB-CADRL on a small
+# A first look on a laptop CPU (minutes on one core; experiments/quick/ records a run): EB-CADRL on a small
 # crowd (2 adults, 2 bicycles, 2 children, 1 obstacle), CrowdNav-sized SARL widths, short imitation
 # and RL phases with half the paper's updates per episode. Validation at episode 0 is the imitation
 # start (checkpoints/imitation.pt); on the 500 test scenes RL took SR 0.61 -> 0.71 and WS -0.05 -> 0.24.

@@ -1,8 +1,9 @@
 # @package _global_
-# A recipe that trains the paper's network on the paper's scene in about half an hour of one core
-# (experiments/recipe/README.md): the paper's network, features, reward, discount, action set and
-# scene, but 500 demonstrations, a low exploration rate, TD(lambda) labels, a quick target cadence
-# and 2000 RL episodes of 25 updates. Applies to every method: `+experiment=sarl_gp +recipe=fast`.
+# A recipe that trains the paper's network on the paper's scene on one CPU core in a small fraction of
+# the paper's budget (experiments/recipe/README.md: times and results): the paper's network, features,
+# reward, discount, action set and scene, but 500 demonstrations, a low exploration rate, TD(lambda)
+# labels, a quick target cadence and 2000 RL episodes of 25 updates. Applies to every method:
+# `+experiment=sarl_gp +recipe=fast`.
 # Precision stays `auto` (bfloat16 where the CPU or GPU computes it natively, else float32).
 algo:
   il_episodes: 500

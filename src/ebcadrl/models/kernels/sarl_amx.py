@@ -2,10 +2,10 @@
 
 ``sarl_amx.c`` runs the whole network per block of joint states, with every bias, ReLU, the g_m
 term, the attention score head and the attention-weighted sum inside the matrix products'
-epilogues. On this project's 2-core CPU that is what brings the bfloat16 lookahead to its
-``torch.mm`` roof (98–101% on one thread): Inductor's graph reaches 60–72% of it, because
-PyTorch's oneDNN bindings fuse no broadcast add into a product and the passes between products are
-bound by memory bandwidth.
+epilogues. That is what brings the bfloat16 lookahead to its ``torch.mm`` roof, where Inductor's
+graph stays well below it (docs/performance.md has the shares, docs/compilation.md the design),
+because PyTorch's oneDNN bindings fuse no broadcast add into a product and the passes between
+products are bound by memory bandwidth.
 
 The C file is compiled on first use with the C compiler that Inductor uses anyway (``cc`` or
 ``$CC``), into ``$EBCADRL_KERNEL_CACHE`` (default ``~/.cache/ebcadrl/kernels``), keyed by the hash of
@@ -69,7 +69,7 @@ def amx_unavailable() -> str | None:
     """Why the AMX kernel cannot run here (a sentence), or None when it can: Linux on x86-64, a CPU
     with AMX and AVX-512 bfloat16, a C compiler, and then the kernel built, loaded and granted the
     AMX tile state by the OS (Linux ≥ 5.16). The first call that gets that far builds the kernel
-    (~2 s, once per cache)."""
+    (once per cache)."""
     reason = _hardware_unavailable()
     if reason is not None:
         return reason
