@@ -59,8 +59,9 @@ class PolicyConfig:
     kernel: how a frozen copy runs (``models.compiled.frozen_kernel``): ``auto`` takes the fused AMX
     kernel for a SARL / EB-CADRL network in bfloat16 on a CPU with AMX and Inductor elsewhere; ``amx``
     insists on the kernel (an error where it cannot run), ``inductor`` on torch.compile. With
-    ``compile`` in training, the AMX kernel also plays validation and test, on a snapshot of the
-    weights retaken at each evaluation; otherwise they act through the compiled live network.
+    ``compile`` in training, the AMX kernel also plays acting, validation and test, on a snapshot of
+    the weights retaken after every round of updates and before each evaluation; otherwise they run
+    through the compiled live network.
     """
 
     human_model: str = "oracle"

@@ -398,7 +398,8 @@ class CrowdNavEnv(EnvBase):
                 "goal": s["robot_goal"],
                 "radius": s["robot_radius"],
                 "v_pref": s["robot_v_pref"],
-                # Holonomic robot: heading follows the velocity, kept from the goal direction at rest.
+                # Holonomic robot: the heading is reported as the direction to its goal (nothing reads
+                # it; the features' θ is 0).
                 "heading": torch.atan2(
                     s["robot_goal"][..., 1] - s["robot_position"][..., 1],
                     s["robot_goal"][..., 0] - s["robot_position"][..., 0],
