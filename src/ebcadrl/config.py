@@ -33,7 +33,7 @@ CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 
 @dataclass
 class AlgoConfig:
-    """Imitation learning then Parallel Deep V-learning (paper §3.3, DESIGN §5). Episode counts are
+    """Imitation learning then Parallel Deep V-learning (paper §3.3, docs/design.md §5). Episode counts are
     finished episodes over all parallel envs."""
 
     gamma: float = 0.9  # per second of travel at v_pref: the per-step discount is gamma ** (dt * v_pref)
@@ -65,9 +65,9 @@ class AlgoConfig:
     # of the SGD updates, imitation's included: float32 or bfloat16 (autocast; weights stay float32),
     # or auto: bfloat16 where the device computes it natively, else float32 (runtime.choose_precision)
     precision: str = "auto"
-    # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: ~1.5x the
-    # updates/s in bfloat16 on a CPU (with the UnfuseAddmm pass), nothing measurable in float32; the
-    # first update compiles (~20 s)
+    # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: it pays in
+    # bfloat16 on a CPU (with the UnfuseAddmm pass), not in float32; the first update compiles
+    # (docs/compilation.md, docs/performance.md)
     compile: bool = False
 
 

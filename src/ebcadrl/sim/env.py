@@ -1,4 +1,4 @@
-"""``CrowdNavEnv``: a batched TorchRL environment of a robot crossing an ORCA crowd (DESIGN §3).
+"""``CrowdNavEnv``: a batched TorchRL environment of a robot crossing an ORCA crowd (docs/design.md §3).
 
 One instance simulates ``B`` independent scenes at once (``batch_size=[B]``); every step runs one
 batched ORCA solve for all entities of all scenes. The observation carries the *oracle preview*: the
@@ -41,7 +41,7 @@ SPLITS = ("train", "val", "test")
 
 @dataclass
 class OrcaConfig:
-    """ORCA parameters of the moving entities (RVO2's names; DESIGN §3.3)."""
+    """ORCA parameters of the moving entities (RVO2's names; docs/design.md §3.3)."""
 
     neighbor_dist: float = 10.0
     max_neighbors: int = 10
@@ -49,7 +49,7 @@ class OrcaConfig:
     time_horizon_obst: float = 5.0  # s, RVO2's timeHorizonObst for walls (CrowdNav's 5)
     safety_space: float = 0.0
     static_responsibility: str = "full"
-    compile: bool = False  # torch.compile the ORCA step: same bits, ~1.9x on one CPU thread, ~1 min to build
+    compile: bool = False  # torch.compile the ORCA step: same bits, faster, compiled once per process
 
 
 @dataclass
@@ -398,7 +398,8 @@ class CrowdNavEnv(EnvBase):
                 "goal": s["robot_goal"],
                 "radius": s["robot_radius"],
                 "v_pref": s["robot_v_pref"],
-                # Holonomic robot: heading follows the velocity, kept from the goal direction at rest.
+                # Holonomic robot: the heading is reported as the direction to its goal (nothing reads
+                # it; the features' θ is 0).
                 "heading": torch.atan2(
                     s["robot_goal"][..., 1] - s["robot_position"][..., 1],
                     s["robot_goal"][..., 0] - s["robot_position"][..., 0],
