@@ -10,6 +10,8 @@ import math
 import os
 import subprocess
 import sys
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -17,6 +19,7 @@ import torch
 
 from ebcadrl import runtime
 from ebcadrl.bench import sim as bench_sim
+from ebcadrl.bench.budget import alarm, budgeted, section_deadline
 from ebcadrl.bench.cli import build_parser, main, options_from_args
 from ebcadrl.bench.lookahead import bench_lookahead, lookahead_variants
 from ebcadrl.bench.roof import sarl_backward_shapes, sarl_flops, sarl_layer_shapes, sarl_update_flops
@@ -188,7 +191,8 @@ def test_train_schedule_runs_the_loop_along_the_schedule_and_integrates_it(tmp_p
     so the inner points' integration is tested on synthetic records below), then the whole run's rate:
     total steps over total acting + updating seconds of the paper's 50,000 episodes."""
     records = run_main(tmp_path, "train", "--quick", "--schedule", "2")
-    check_records(records, {"updates_per_s", "train_env_steps_per_s", "train_run_env_steps_per_s"})
+    check_records(records, {"updates_per_s", "update_gflops", "update_matmul_roof_gflops",
+                            "train_env_steps_per_s", "train_run_env_steps_per_s"})
     loops = [r for r in records if r["name"] == "train_env_steps_per_s"]
     assert [r["epsilon"] for r in loops] == pytest.approx([0.5, 0.05])
     run = next(r for r in records if r["name"] == "train_run_env_steps_per_s")
@@ -320,3 +324,65 @@ def test_allocator_thresholds_apply_on_glibc(monkeypatch):
     assert runtime.tune_allocator() is True
     monkeypatch.setenv("EBCADRL_NO_MALLOPT", "1")
     assert runtime.tune_allocator() is False
+
+
+# ---------------------------------------------------------------------------------------- --budget
+def test_sections_share_the_time_left_in_order():
+    now = time.perf_counter()
+    end = section_deadline(["train", "eval"], now + 130.0)  # train's 0.5 of the 0.65 still to come
+    assert end - now == pytest.approx(100.0, abs=0.5)
+    assert section_deadline(["eval"], now + 30.0) - now == pytest.approx(30.0, abs=0.5)
+    assert section_deadline(["sim"], None) is None
+
+
+def _spin(seconds: float) -> str:
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        time.sleep(0.005)
+    return "finished"
+
+
+class _Outer(Exception):
+    pass
+
+
+class _Inner(Exception):
+    pass
+
+
+def test_alarms_nest_and_the_sooner_one_fires():
+    with pytest.raises(_Inner), alarm(30.0, _Outer), alarm(0.05, _Inner):
+        _spin(10.0)
+    with pytest.raises(_Outer), alarm(0.05, _Outer), alarm(30.0, _Inner):
+        _spin(10.0)
+    # the outer alarm is re-armed when the inner one ends: it still fires, in time
+    t0 = time.perf_counter()
+    with pytest.raises(_Outer), alarm(0.3, _Outer):
+        with alarm(0.05, _Inner):
+            assert _spin(0.01) == "finished"
+        _spin(10.0)
+    assert time.perf_counter() - t0 < 5.0
+
+
+def test_a_spent_budget_skips_or_stops_a_measurement_and_says_so(capsys):
+    opts = options_from_args(build_parser().parse_args(["sim", "--quick"]))
+    assert budgeted(opts, "sim", "without budget", lambda: _spin(0.0)) == "finished"
+    spent = replace(opts, deadline=time.perf_counter() - 1.0)
+    called = []
+    assert budgeted(spent, "sim", "orca B=16", lambda: called.append(1)) is None and not called
+    running = replace(opts, deadline=time.perf_counter() + 0.05)
+    assert budgeted(running, "sim", "env.step B=1", lambda: _spin(10.0)) is None
+    err = capsys.readouterr().err
+    assert "skipped orca B=16: this section's share of --budget is spent" in err
+    assert "stopped env.step B=1: this section's share of --budget ran out during it" in err
+
+
+def test_bench_all_defaults_to_a_budget_and_a_tiny_one_skips_every_section(tmp_path, capsys):
+    parse = build_parser().parse_args
+    assert options_from_args(parse(["all"])).budget_s == 570.0
+    assert options_from_args(parse(["all", "--quick"])).budget_s == 50.0
+    assert options_from_args(parse(["sim"])).budget_s is None
+    assert run_main(tmp_path, "all", "--quick", "--budget", "1e-9") == []
+    err = capsys.readouterr().err
+    assert all(f"[{s}] skipped" in err for s in ("sim", "lookahead", "eval"))
+    assert "[train] skipped the training loop" in err

@@ -6,11 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import torch
 
+from ebcadrl.bench.budget import section_deadline
 from ebcadrl.bench.eval import run_eval
 from ebcadrl.bench.lookahead import run_lookahead
 from ebcadrl.bench.options import PRECISIONS, SECTIONS, BenchOptions
@@ -20,6 +23,8 @@ from ebcadrl.bench.train import run_train
 from ebcadrl.runtime import choose_precision, tune_allocator
 from ebcadrl.training.checkpoint import write_text_atomic
 
+# seconds for `bench all` (by --quick): inside the 10 and 1 minutes it promises, with start-up to spare
+DEFAULT_BUDGET_S = {False: 570.0, True: 50.0}
 RUNNERS = {"sim": run_sim, "lookahead": run_lookahead, "train": run_train, "eval": run_eval}
 
 
@@ -84,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train: run the training loop at N (>= 2) exploration rates evenly spaced along "
                         "the schedule's decay (algo.eps_start to algo.eps_end) and add the whole run's "
                         "env-steps/s (train_run_env_steps_per_s), integrated over the schedule")
+    p.add_argument("--budget", type=float, metavar="SECONDS",
+                   help="wall-time budget of the whole command: each section gets a share of the time left "
+                        "and skips (saying so) what does not fit; default 570 for all (quick: 50), none "
+                        "for one section")
     p.add_argument("--append", action="store_true",
                    help="with --json: keep the records already in OUT and add these (e.g. a --threads 2 run)")
     return p
@@ -112,7 +121,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
                         ("--eval-rounds", args.eval_rounds), ("--replay-fill", args.replay_fill)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
-    for flag, value in (("--seconds", args.seconds), ("--train-seconds", args.train_seconds)):
+    for flag, value in (("--seconds", args.seconds), ("--train-seconds", args.train_seconds),
+                        ("--budget", args.budget)):
         if value is not None and value <= 0:
             raise ValueError(f"{flag} must be positive, got {value}")
     if args.epsilon is not None and not 0.0 <= args.epsilon <= 1.0:
@@ -140,6 +150,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         epsilon=args.epsilon,
         schedule=args.schedule,
         compile=args.compile,
+        budget_s=args.budget or (DEFAULT_BUDGET_S[q] if args.section == "all" else None),
     )
 
 
@@ -163,9 +174,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         kept = json.loads(args.json.read_text())
         if not isinstance(kept, list):
             parser.error(f"--append: {args.json} does not hold a JSON list of records")
+    deadline = None if opts.budget_s is None else time.perf_counter() + opts.budget_s
     try:
-        for section in sections:
-            new = RUNNERS[section](opts)
+        for k, section in enumerate(sections):
+            new = RUNNERS[section](replace(opts, deadline=section_deadline(sections[k:], deadline)))
             records += new
             add_serial_ratios(records)
             print(format_table(f"\n== {section} ({device_name}, {opts.threads} thread"

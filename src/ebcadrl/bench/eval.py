@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import itertools
 import time
+from functools import partial
 
+from ebcadrl.bench.budget import budgeted
 from ebcadrl.bench.options import BenchOptions
 from ebcadrl.bench.timing import progress, record, sync
 from ebcadrl.config import Config
@@ -47,15 +49,17 @@ def bench_eval(num_envs: int, opts: BenchOptions, compiled: bool = False) -> dic
 
 
 def run_eval(opts: BenchOptions) -> list[dict]:
-    """The ``eval`` section: one evaluation per entry of ``eval_envs``."""
+    """The ``eval`` section: one evaluation per entry of ``eval_envs``, each unless the section's share
+    of ``--budget`` is spent."""
     records = []
     for num_envs, compiled in itertools.product(opts.eval_envs, (False, True) if opts.compile else (False,)):
         episodes = num_envs * opts.eval_rounds
         label = f"{opts.precision}{' compiled' if compiled else ''}"
         progress("eval", f"B={num_envs}: {episodes} test episodes ({label}) ...")
-        rec = bench_eval(num_envs, opts, compiled)
+        rec = budgeted(opts, "eval", f"B={num_envs} ({label})", partial(bench_eval, num_envs, opts, compiled))
+        if rec is None:
+            return records
         progress("eval", f"B={num_envs}: {rec['value']:.3g} env-steps/s ({rec['seconds']:.1f} s, "
                          f"SR {rec['SR']:.3f})")
         records.append(rec)
     return records
-

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import statistics
 import time
+from functools import partial
 
 import torch
 
+from ebcadrl.bench.budget import budgeted
 from ebcadrl.bench.options import PRECISIONS, BenchOptions
 from ebcadrl.bench.roof import matmul_roof, sarl_flops, sarl_layer_shapes
 from ebcadrl.bench.timing import progress, record, sync, time_rates
@@ -132,12 +134,15 @@ def lookahead_variants(compile: bool, device: torch.device) -> list[tuple[str, b
 def run_lookahead(opts: BenchOptions) -> list[dict]:
     """The ``lookahead`` section: each batch size in float32 and bfloat16 autocast (and, with
     ``--compile``, with the frozen network through Inductor in each precision and through the AMX
-    kernel in bfloat16)."""
+    kernel in bfloat16), each unless the section's share of ``--budget`` is spent."""
     records = []
     for precision, compiled, kernel in lookahead_variants(opts.compile, opts.device):
         for batch in opts.section_batches("lookahead"):
-            recs = bench_lookahead(batch, precision, opts, compiled, kernel)
             label = f"{precision}{f' {kernel}' if compiled else ''}"
+            recs = budgeted(opts, "lookahead", f"{label} B={batch}",
+                            partial(bench_lookahead, batch, precision, opts, compiled, kernel))
+            if recs is None:
+                return records
             progress("lookahead", f"{label} B={batch}: {recs[0]['value']:.3g} decisions/s, "
                      f"{recs[1]['value']:.3g} GFLOP/s (mm roof {recs[2]['value']:.3g})")
             records += recs

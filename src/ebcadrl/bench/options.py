@@ -34,6 +34,8 @@ class BenchOptions:
     epsilon: float | None = None  # the training loop's fixed exploration rate (None: the schedule's start)
     schedule: int = 0  # train: ≥ 2 runs the loop at that many ε along the schedule (schedule_epsilons)
     compile: bool = False  # also time the compiled variants (ORCA, frozen network; train: updates, acting)
+    budget_s: float | None = None  # seconds for the whole command (None: no limit; bench.budget)
+    deadline: float | None = None  # time.perf_counter() by which the running section must end
 
     def section_batches(self, section: str) -> tuple[int, ...]:
         """Batch sizes of ``section``: ``--batches`` or the section's (quick) default."""

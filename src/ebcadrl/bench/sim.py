@@ -8,6 +8,7 @@ import statistics
 
 import torch
 
+from ebcadrl.bench.budget import budgeted
 from ebcadrl.bench.options import BenchOptions
 from ebcadrl.bench.timing import progress, record, time_rate
 from ebcadrl.config import Config
@@ -89,8 +90,10 @@ def bench_env_step(batch: int, opts: BenchOptions, *, autoreset: bool) -> dict:
 
 def run_sim(opts: BenchOptions) -> list[dict]:
     """The ``sim`` section: RVO2 itself, then ORCA (as a ratio to it) and env throughput for each batch
-    size."""
-    rvo2 = bench_rvo2(opts)
+    size, each unless the section's share of ``--budget`` is spent."""
+    rvo2 = budgeted(opts, "sim", "RVO2", functools.partial(bench_rvo2, opts))
+    if rvo2 is None:
+        return []
     records = [rvo2]
     if "missing" in rvo2:
         progress("sim", f"RVO2 not timed: {rvo2['missing']}")
@@ -98,10 +101,18 @@ def run_sim(opts: BenchOptions) -> list[dict]:
         progress("sim", f"RVO2 (pyrvo, one core): {rvo2['value']:.3g} agent-steps/s")
     for batch in opts.section_batches("sim"):
         for compile in (False, True) if opts.compile else (False,):
-            records.append(bench_orca(batch, opts, compile, rvo2=rvo2["value"]))
             label = "orca (compiled)" if compile else "orca"
-            progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} agent-steps/s")
+            rec = budgeted(opts, "sim", f"{label} B={batch}",
+                           functools.partial(bench_orca, batch, opts, compile, rvo2=rvo2["value"]))
+            if rec is None:
+                return records
+            records.append(rec)
+            progress("sim", f"{label} B={batch}: {rec['value']:.3g} agent-steps/s")
         for autoreset, label in ((False, "env.step"), (True, "env.step_and_maybe_reset")):
-            records.append(bench_env_step(batch, opts, autoreset=autoreset))
-            progress("sim", f"{label} B={batch}: {records[-1]['value']:.3g} env-steps/s")
+            rec = budgeted(opts, "sim", f"{label} B={batch}",
+                           functools.partial(bench_env_step, batch, opts, autoreset=autoreset))
+            if rec is None:
+                return records
+            records.append(rec)
+            progress("sim", f"{label} B={batch}: {rec['value']:.3g} env-steps/s")
     return records

@@ -3,18 +3,17 @@ at a fixed ε or along the ε schedule, plus the whole run's rate integrated ove
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import statistics
 import tempfile
-import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import torch
 
+from ebcadrl.bench.budget import alarm, budgeted, seconds_left
 from ebcadrl.bench.options import BenchOptions
 from ebcadrl.bench.roof import matmul_roof, sarl_update_flops, sarl_update_shapes
 from ebcadrl.bench.timing import progress, record, time_rate, time_rates
@@ -28,7 +27,7 @@ class _BudgetReached(Exception):
 
 
 class _DeadlinePassed(Exception):
-    """Raised by ``_deadline`` when the training loop overran its budget by far."""
+    """Raised when the training loop overran its window by far (a guard: it stopped reporting)."""
 
 
 @dataclass
@@ -69,27 +68,6 @@ class _BudgetProbe:
         spent = (point.acting_s + point.updating_s) - (self.start.acting_s + self.start.updating_s)
         if spent >= self.budget_s:
             raise _BudgetReached
-
-
-@contextlib.contextmanager
-def _deadline(seconds: float) -> Iterator[None]:
-    """Raise ``_DeadlinePassed`` in the main thread after ``seconds`` of wall time (SIGALRM): a guard
-    so that a training loop that stops reporting cannot run forever. A no-op off the main thread or
-    where SIGALRM does not exist."""
-    if not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def on_alarm(signum, frame):
-        raise _DeadlinePassed
-
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 def train_config(opts: BenchOptions, num_envs: int) -> Config:
@@ -186,7 +164,7 @@ def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict
     t0 = time.perf_counter()
     limit = 3 * opts.train_seconds + 900  # a guard only: the warm-up takes one episode length
     try:
-        with _deadline(limit):
+        with alarm(limit, _DeadlinePassed):
             trainer.reinforcement()
     except (_BudgetReached, _DeadlinePassed):
         pass
@@ -246,22 +224,36 @@ def whole_run_record(loops: Sequence[dict], cfg: Config, opts: BenchOptions) -> 
 def run_train(opts: BenchOptions) -> list[dict]:
     """The ``train`` section: one trainer per entry of ``train_envs`` (largest first) and exploration
     rate (``--epsilon``, or the ``--schedule`` points, each with a whole-run record); updates/s are
-    measured on the first one."""
+    measured on the first one. Under ``--budget`` each training-loop window is shortened to half of
+    the section's time left per loop still to run (the other half builds the trainer, imitates and
+    waits for the window to open), and a loop is skipped or stopped once the section's share is spent."""
     records = []
     epsilons = (schedule_epsilons(Config(), opts.schedule) if opts.schedule >= 2 else [opts.epsilon])
-    for k, num_envs in enumerate(sorted(opts.train_envs, reverse=True)):
-        loops = []
-        for j, epsilon in enumerate(epsilons):
-            updates, loop = _train_once(replace(opts, epsilon=epsilon), num_envs, measure_updates=k == j == 0)
-            records += updates
-            loops.append(loop)
-        records += loops
-        if opts.schedule >= 2:
-            rec = whole_run_record(loops, Config(), opts)  # the paper's schedule and episodes
-            progress("train", f"B={num_envs}: whole run, {rec['value']:.3g} env-steps/s "
-                              f"({rec['run_hours']:.1f} h of acting + updating, {rec['episodes']} episodes)")
-            records.append(rec)
-    return records
+    runs = [(num_envs, epsilon) for num_envs in sorted(opts.train_envs, reverse=True) for epsilon in epsilons]
+    loops: list[dict] = []
+    for k, (num_envs, epsilon) in enumerate(runs):
+        window = min(opts.train_seconds, seconds_left(opts) / (len(runs) - k) / 2)
+        if 0 < window < opts.train_seconds:
+            progress("train", f"B={num_envs}: window {window:.0f} s instead of {opts.train_seconds:g} s, "
+                              "to fit --budget")
+        loop_opts = replace(opts, epsilon=epsilon, train_seconds=max(window, 1.0))
+        measured = budgeted(opts, "train", f"the training loop B={num_envs}",
+                            partial(_train_once, loop_opts, num_envs, measure_updates=k == 0))
+        if measured is None:
+            break
+        updates, loop = measured
+        records += updates
+        loops.append(loop)
+        if epsilon == epsilons[-1]:  # this B's last point
+            records += loops
+            if opts.schedule >= 2:
+                rec = whole_run_record(loops, Config(), opts)  # the paper's schedule and episodes
+                progress("train", f"B={num_envs}: whole run, {rec['value']:.3g} env-steps/s "
+                                  f"({rec['run_hours']:.1f} h of acting + updating, "
+                                  f"{rec['episodes']} episodes)")
+                records.append(rec)
+            loops = []
+    return records + loops
 
 
 def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tuple[list[dict], dict]:
