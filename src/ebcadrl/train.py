@@ -24,6 +24,7 @@ from ebcadrl.training.builders import build_trainer
 from ebcadrl.training.checkpoint import CheckpointError, OutputError
 from ebcadrl.training.loggers import close_logger
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
+from ebcadrl.training.run_summary import run_footer, run_header
 from ebcadrl.training.sweeps import record_failure
 from ebcadrl.training.trainer import TrainingDiverged
 from ebcadrl.training.wandb_run import hydra_metadata
@@ -41,6 +42,9 @@ def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
     The best validation WS is NaN when the job never validated (``trainer.val_episodes=0``)."""
     configure_torch(cfg.trainer.threads, cfg.seed)
     trainer = build_trainer(cfg, run_dir, sweep_group=sweep_group, hydra=hydra)
+    choices = (hydra or {}).get("choices")
+    for line in run_header(trainer.cfg, run_dir, device=str(trainer.device), choices=choices):
+        log.info(line)
     try:
         summary = trainer.run()
     finally:  # every exit: the test's end, an error, a divergence
@@ -48,6 +52,8 @@ def run(cfg: Config, run_dir: Path, *, sweep_group: str | None = None,
         trainer.close()
     row = ", ".join(f"{k} {summary[k]:.3f}" for k in ("SR", "CR", "Time", "WS") if k in summary)
     log.info("test (%s): %s", cfg.method, row)
+    for line in run_footer(run_dir):
+        log.info(line)
     best_ws = trainer.counters.best_ws
     return summary, (best_ws if math.isfinite(best_ws) else math.nan)
 
