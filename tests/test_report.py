@@ -186,3 +186,23 @@ def test_seeds_with_metrics_only_are_averaged(tmp_path):
     _, rows = md_table((out / "table1.md").read_text())
     assert rows["SR"] == [f"{np.mean(sr):.3f}"]  # the mean over seeds, no pooled interval
     assert "60 episodes, 2 seeds" in (out / "table1.md").read_text()
+
+
+def test_log_writes_the_tables_and_figures_to_an_offline_wandb_run(tmp_path, monkeypatch, capsys):
+    from ebcadrl.wandb_offline import offline_runs
+
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    fake_run(tmp_path / "runs" / "a", "sarl_gp", p_success=0.5, p_collision=0.3)
+    fake_run(tmp_path / "runs" / "b", "eb_cadrl", p_success=0.7, p_collision=0.1)
+    out = tmp_path / "report"
+    main([str(tmp_path / "runs"), "--out", str(out), "--log"])
+    (run,) = offline_runs(out)
+    assert run.job_type == "report" and run.name == "report-report" and "report" in run.tags
+    logged = {k for row in run.history for k in row}
+    assert {"report/table1", "report/ablation", "report/curves", "report/danger_distance"} <= logged
+    table = next(row["report/table1"] for row in run.history if "report/table1" in row)
+    with (out / "table1.csv").open() as f:
+        rows = list(csv.reader(f))
+    assert table["_type"] == "table-file"
+    assert (table["ncols"], table["nrows"]) == (len(rows[0]), len(rows) - 1)
+    assert f"upload with: wandb sync {run.path.parent}" in capsys.readouterr().out
