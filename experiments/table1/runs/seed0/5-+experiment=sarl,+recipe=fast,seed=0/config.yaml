@@ -14,6 +14,10 @@ env:
       count: 0
       length: 3.0
       width: 1.0
+      orientation: random
+      seen_by_crowd: true
+      view_radius: null
+      view_offsets: null
     max_attempts: 200
   robot:
     radius: 0.3
@@ -29,6 +33,7 @@ env:
     neighbor_dist: 10.0
     max_neighbors: 10
     time_horizon: 5.0
+    time_horizon_obst: 5.0
     safety_space: 0.0
     static_responsibility: full
     compile: true
@@ -126,7 +131,7 @@ model:
   init_from: null
 policy:
   human_model: oracle
-  precision: bfloat16
+  precision: auto
   bootstrap_terminal: true
   compile: true
   kernel: auto
@@ -150,7 +155,7 @@ algo:
   labels: store
   lmbda: 0.8
   loss: l2
-  precision: bfloat16
+  precision: auto
   compile: true
 logger:
   backend: csv
@@ -159,6 +164,7 @@ logger:
   group: null
   name: null
   video: false
+  log_model: true
 trainer:
   device: auto
   threads: 1
@@ -180,4 +186,5 @@ trainer:
     obstacle: 0.5
 method: sarl
 seed: 0
-resume: true
+resume: false
+overwrite: false
