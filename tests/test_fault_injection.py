@@ -93,6 +93,12 @@ def test_killed_inside_writes_and_between_batches_resumes_exactly(tmp_path):
     resumed = tmp_path / "resumed"
     assert kill_and_resume(resumed, kills) == 3
     assert_same_run(full, resumed)
+    # relaunching the finished run (a sweep run again) keeps its test instead of playing it again
+    test = resumed / "eval" / "test" / "metrics.json"
+    stamp = test.stat().st_mtime_ns
+    again = train(resumed)
+    assert again.returncode == 0 and "test (eb_cadrl): SR" in again.stdout + again.stderr
+    assert test.stat().st_mtime_ns == stamp
 
 
 def test_two_workers_killed_mid_run_resume_exactly(tmp_path):

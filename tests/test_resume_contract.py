@@ -129,13 +129,22 @@ def test_resume_of_a_missing_run_starts_one_and_says_so(tmp_path, caplog):
 
 # ------------------------------------------------------------------------------------------------ sweeps
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])
-def test_a_sweep_runs_past_an_invalid_job_and_fails_at_its_end(launcher, tmp_path):
-    extra = [] if launcher == "basic" else ["hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2"]
+def test_a_sweep_runs_past_an_invalid_job_and_fails_at_its_end(launcher, tmp_path, monkeypatch):
+    """The invalid job is recorded and the others run, with either launcher. joblib (two jobs at a time,
+    the project's local launcher) also logs each job to its own W&B run of the sweep's group."""
+    from test_sweeps import wandb_run_groups
+
+    extra = [] if launcher == "basic" else ["hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2",
+                                            "logger=wandb"]
+    monkeypatch.setenv("WANDB_MODE", "offline")
     sweep = tmp_path / "sweep"
     proc = train_cli("-m", *TINY, "algo.lr=0.001,-1,0.002", f"hydra.sweep.dir={sweep}", *extra)
     assert proc.returncode == 1, (proc.stdout + proc.stderr)[-3000:]
-    finished = sorted(p.parents[2].name[:2] for p in sweep.glob("*/eval/test/metrics.json"))
-    assert finished == ["0-", "2-"]  # the jobs before and after the invalid one ran
+    finished = sorted(p.parents[2] for p in sweep.glob("*/eval/test/metrics.json"))
+    assert [p.name[:2] for p in finished] == ["0-", "2-"]  # the jobs before and after the invalid one ran
+    if launcher == "joblib":
+        (id_a, group_a), (id_b, group_b) = (wandb_run_groups(p) for p in finished)
+        assert id_a != id_b and group_a == group_b == f"eb_cadrl-{sweep.name}"
     out = proc.stdout + proc.stderr
     assert "1 sweep job(s) failed" in out
     assert "#1 " in out and "algo.lr=-1: invalid configuration: algo.lr must be" in out

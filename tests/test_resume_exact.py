@@ -1,6 +1,6 @@
-"""Exact resume from every checkpoint, with one env or two workers: a run stopped right after a
-checkpoint and resumed ends with the same ``last.pt`` (weights, optimizer, replay, counters, RNG,
-simulator) and the same metric rows as an uninterrupted run."""
+"""Exact resume in-process: a run stopped right after a checkpoint and resumed ends with the same
+``last.pt`` (weights, optimizer, replay, counters, RNG, simulator or workers) and the same metric rows
+as an uninterrupted run."""
 
 from __future__ import annotations
 
@@ -53,19 +53,19 @@ def uninterrupted(tmp_path_factory, workers: int) -> Path:
     return _uninterrupted[workers]
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-@pytest.mark.parametrize(("checkpoint", "episode"), [(1, 0), (2, 8)], ids=["after-imitation", "mid-run"])
-def test_resume_from_a_checkpoint_is_exact(tmp_path, tmp_path_factory, monkeypatch, workers, checkpoint,
-                                           episode):
+def test_two_workers_resume_exactly_from_the_checkpoint_after_imitation(tmp_path, tmp_path_factory,
+                                                                        monkeypatch):
+    """Stopped right after the first checkpoint (imitation done, no RL yet), two workers. The other
+    checkpoints (one env or two workers, mid-run, inside writes) are killed and resumed in
+    ``test_fault_injection.py``; ``-m slow`` kills every fault point."""
+    workers = 2
     full = uninterrupted(tmp_path_factory, workers)
     args = (*ARGS, f"trainer.num_workers={workers}")
-    stop_at(monkeypatch, "last.pt:replaced", checkpoint)
+    stop_at(monkeypatch, "last.pt:replaced", 1)
     with pytest.raises(Stopped):
         run(compose_cfg(*args), tmp_path)
     stopped = last_state(tmp_path)
-    assert stopped["counters"]["episodes"] >= episode and stopped["counters"]["episodes"] < 16
-    if episode:  # a checkpoint of the RL loop holds the envs' episodes in flight
-        assert ("simulator" if workers == 1 else "workers") in stopped
+    assert stopped["counters"]["episodes"] == 0 and stopped["counters"]["il_done"]
     monkeypatch.undo()
     run(compose_cfg(*args, "resume=true"), tmp_path)
     assert_same_checkpoint(last_state(full), last_state(tmp_path))

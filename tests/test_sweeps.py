@@ -23,10 +23,9 @@ TINY = [
 ]
 
 
-TWO_BY_TWO = ("reward.collision.child=-1,-4", "seed=0,1")
-
-
-def multirun(sweep_dir: Path, *extra: str, sweep: tuple[str, ...] = TWO_BY_TWO) -> str:
+def multirun(sweep_dir: Path, *extra: str, sweep: tuple[str, ...]) -> str:
+    """``python -m ebcadrl.train -m`` of the smoke run over ``sweep`` into ``sweep_dir``, offline W&B;
+    returns its output."""
     env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
         [sys.executable, "-m", "ebcadrl.train", "-m", *TINY, *sweep, f"hydra.sweep.dir={sweep_dir}", *extra],
@@ -46,24 +45,27 @@ def wandb_run_groups(run_dir: Path) -> tuple[str, str]:
     raise AssertionError(f"no run record in {runs[0]}")
 
 
-@pytest.mark.parametrize("launcher", ["basic", "submitit_local", "joblib"])
-def test_two_by_two_sweep(launcher, tmp_path):
-    extra = [] if launcher == "basic" else [f"hydra/launcher={launcher}"]
-    if launcher == "joblib":
-        extra.append("hydra.launcher.n_jobs=2")
-    sweep = tmp_path / "sweep"
-    multirun(sweep, *extra)
+def check_sweep_jobs(sweep: Path, jobs: int, swept: tuple[str, ...]) -> list[Path]:
+    """Each of the ``jobs`` jobs finished in its own run dir, named after the ``swept`` keys (not how it
+    was watched), into its own W&B run of the sweep's group; returns the run dirs."""
     runs = sorted(p.parent for p in sweep.glob("*/config.yaml"))
-    assert len(runs) == 4, runs
-    assert len({p.name for p in runs}) == 4
-    assert all("reward.collision.child=" in p.name and "seed=" in p.name for p in runs)
+    assert len(runs) == jobs, runs
+    assert len({p.name for p in runs}) == jobs
+    assert all(all(f"{key}=" in p.name for key in swept) for p in runs)
     assert not any("logger=" in p.name for p in runs)  # how a run is watched does not name it
     for run in runs:
         assert (run / "eval" / "test" / "metrics.json").is_file()
     ids_groups = [wandb_run_groups(run) for run in runs]
-    assert len({run_id for run_id, _ in ids_groups}) == 4  # each job finished its own run
+    assert len({run_id for run_id, _ in ids_groups}) == jobs  # each job finished its own run
     assert {group for _, group in ids_groups} == {f"eb_cadrl-{sweep.name}"}  # <method>-<sweep>
+    return runs
 
+
+def test_a_two_by_two_sweep_and_its_sweep_table(reward_sweep, tmp_path):
+    """The basic launcher (the shared 2 × 2 reward sweep); ``ebcadrl.report`` tabulates it. joblib runs
+    in ``test_resume_contract`` (a sweep past an invalid job)."""
+    sweep, _ = reward_sweep
+    check_sweep_jobs(sweep, 4, ("reward.collision.child", "reward.collision.bicycle"))
     out = tmp_path / "report"
     proc = subprocess.run([sys.executable, "-m", "ebcadrl.report", str(sweep), "--out", str(out)],
                           cwd=REPO, capture_output=True, text=True, timeout=300)
@@ -72,6 +74,12 @@ def test_two_by_two_sweep(launcher, tmp_path):
     assert tables, sorted(p.name for p in out.iterdir())
     text = tables[0].read_text()
     assert "reward.collision.child" in text and "-4" in text
+
+
+def test_submitit_local_runs_each_job_in_its_own_dir_and_wandb_run(tmp_path):
+    sweep = tmp_path / "sweep"
+    multirun(sweep, "hydra/launcher=submitit_local", sweep=("seed=0,1",))
+    check_sweep_jobs(sweep, 2, ("seed",))
 
 
 def test_launcher_presets_compose():

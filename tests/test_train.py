@@ -6,7 +6,6 @@ import csv
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -23,7 +22,6 @@ from ebcadrl import runtime
 from ebcadrl.config import CONF_DIR, register_configs, to_objects, validate_config
 from ebcadrl.evaluate import main as evaluate_main
 from ebcadrl.train import run
-from ebcadrl.wandb_offline import read_wandb_records
 
 REPO = Path(__file__).resolve().parents[1]
 METHODS = ["eb_cadrl", "eb_cadrl_no_type", "sarl", "sarl_gp", "cadrl", "lstm_rl"]
@@ -257,59 +255,9 @@ def _last_state(run_dir: Path) -> dict:
     return torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
 
 
-def test_killed_run_resumes_to_the_same_result(tmp_path):
-    """SIGKILL a run after its first RL checkpoint; ``resume=true`` ends exactly where an
-    uninterrupted run with the same seed ends (model, target, optimizer state, counters, test)."""
-    args = ["+experiment=smoke", "algo.episodes=40", "trainer.val_every_episodes=20"]
-    full, broken = tmp_path / "full", tmp_path / "broken"
-    finish(cli(*args, f"hydra.run.dir={full}"))
-
-    proc = cli(*args, f"hydra.run.dir={broken}")
-    ckpt = broken / "checkpoints" / "last.pt"
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        if ckpt.is_file():
-            try:
-                if _last_state(broken)["counters"]["episodes"] >= 8:
-                    break
-            except (RuntimeError, EOFError):  # replaced between is_file and load: try again
-                pass
-        time.sleep(0.05)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    killed_at = _last_state(broken)["counters"]["episodes"]
-    assert 8 <= killed_at < 40
-
-    finish(cli(*args, f"hydra.run.dir={broken}", "resume=true"))
-    a, b = _last_state(full), _last_state(broken)
-    assert run_progress(a) == run_progress(b)
-    for key in a["value_network"]:
-        assert torch.equal(a["value_network"][key], b["value_network"][key]), key
-    for key in a["loss"]:
-        assert torch.equal(a["loss"][key], b["loss"][key]), key
-    test_a = json.loads((full / "eval" / "test" / "metrics.json").read_text())
-    test_b = json.loads((broken / "eval" / "test" / "metrics.json").read_text())
-    assert test_a == test_b
-    # resuming a finished run (a relaunched sweep) keeps its test instead of playing it again
-    stamp = (full / "eval" / "test" / "metrics.json").stat().st_mtime_ns
-    out = finish(cli(*args, f"hydra.run.dir={full}", "resume=true"))
-    assert (full / "eval" / "test" / "metrics.json").stat().st_mtime_ns == stamp
-    assert f"SR {test_a['SR']:.3f}" in out
-
-
-def test_a_run_with_workers_exits_and_workers_beyond_the_cores_are_warned_about(tmp_path, monkeypatch):
-    """``trainer.num_workers=2``: the program exits once it has tested (its ParallelEnv's worker
-    processes closed), and more workers than usable cores is warned about."""
-    proc = cli("+experiment=smoke", "trainer.num_workers=2", *FAST, f"hydra.run.dir={tmp_path}")
-    try:
-        out = finish(proc, timeout=150)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        pytest.fail("a run with trainer.num_workers=2 did not exit: its worker processes were left open")
-    assert "test (eb_cadrl)" in out
-
+def test_more_workers_than_usable_cores_are_warned_about(monkeypatch):
+    """(That a run with workers exits once tested, its worker processes closed, the CLI runs of
+    ``test_fault_injection.py`` with ``trainer.num_workers=2`` show: they would time out otherwise.)"""
     from ebcadrl.training import builders
 
     monkeypatch.setattr(builders, "usable_cores", lambda: 1)
@@ -322,41 +270,13 @@ def test_a_run_with_workers_exits_and_workers_beyond_the_cores_are_warned_about(
 def test_two_workers_train_end_to_end(tmp_path):
     """``trainer.num_workers=2``: the collector runs a ParallelEnv of two batched envs."""
     cfg = compose_cfg("+experiment=smoke", "trainer.num_workers=2", *FAST)
-    one = compose_cfg("+experiment=smoke", *FAST)
     summary, _ = run(cfg, tmp_path / "two")
-    single, _ = run(one, tmp_path / "one")
-    two_state, one_state = _last_state(tmp_path / "two"), _last_state(tmp_path / "one")
-    # Same schedule: each finished episode buys the same number of updates, and both pass the target.
-    for state in (two_state, one_state):
-        c = state["counters"]
-        assert c["episodes"] >= 12 and c["updates"] == 4 * c["episodes"]
-    # Two workers play twice the envs, so they finish at least as many episodes per batch.
-    assert two_state["counters"]["env_steps"] > 0
-    assert summary["episodes"] == single["episodes"] == 4
+    c = _last_state(tmp_path / "two")["counters"]
+    # the single-env schedule: each finished episode buys its updates, and the run passes its target
+    assert c["episodes"] >= 12 and c["updates"] == 4 * c["episodes"] and c["env_steps"] > 0
+    assert summary["episodes"] == 4
     rows = (tmp_path / "two" / "metrics" / "train.csv").read_text().splitlines()
     assert len(rows) >= 2 and rows[0].startswith("episode,")
-
-
-def test_wandb_offline_run_holds_val_and_test_history(tmp_path):
-    """``logger=wandb`` (offline): the run's files hold ``val/WS`` and ``test/SR``; no network."""
-    out = finish(
-        cli("+experiment=smoke", "logger=wandb", "logger.mode=offline", *FAST, f"hydra.run.dir={tmp_path}"),
-        timeout=300,
-    )
-    runs = list((tmp_path / "wandb").glob("offline-run-*"))
-    assert len(runs) == 1, out[-2000:]
-    keys: set[str] = set()
-    for record in read_wandb_records(next(runs[0].glob("*.wandb"))):
-        if record.WhichOneof("record_type") == "history":
-            keys.update(item.key or "/".join(item.nested_key) for item in record.history.item)
-    assert "val/WS" in keys and "test/SR" in keys, sorted(keys)[:40]
-
-    # resume=true continues into the same W&B run id
-    run_id = (tmp_path / "wandb_run_id.txt").read_text()
-    assert runs[0].name.endswith(run_id)
-    finish(cli("+experiment=smoke", "logger=wandb", "logger.mode=offline", *FAST, "resume=true",
-               f"hydra.run.dir={tmp_path}"), timeout=300)
-    assert {p.name.rsplit("-", 1)[-1] for p in (tmp_path / "wandb").glob("offline-run-*")} == {run_id}
 
 
 def eager_and_compiled_updates(trainer) -> list[tuple[torch.Tensor, list[torch.Tensor]]]:

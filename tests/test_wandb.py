@@ -25,7 +25,6 @@ from ebcadrl.dashboard import (
 from ebcadrl.evaluate import log_key_prefix
 from ebcadrl.training.wandb_run import hydra_metadata, run_identity, step_key, summary_op
 from ebcadrl.wandb_offline import OfflineRun, offline_runs
-from test_sweeps import multirun
 from test_train import FAST, REPO, cli, finish
 
 STEP_DROPPED = "less than the current step"  # W&B's warning when a row is logged behind its global step
@@ -117,12 +116,10 @@ def test_smoke_run_logs_axes_summary_config_media_table_and_model(tmp_path):
     assert evaluation.summary[f"{key}/episode_table"]["nrows"] == 3
     assert "test/SR" not in evaluation.summary
 
-
-@pytest.fixture(scope="module")
-def reward_sweep(tmp_path_factory) -> tuple[Path, str]:
-    """A real 2 × 2 multirun over two collision weights, offline W&B: (sweep dir, its output)."""
-    sweep = tmp_path_factory.mktemp("reward") / "sweep"
-    return sweep, multirun(sweep, sweep=("reward.collision.child=-1,-4", "reward.collision.bicycle=-1,-2"))
+    # resume=true of the finished run continues into the same W&B run id
+    finish(cli("+experiment=smoke", "logger=wandb", "logger.mode=offline", *FAST, "resume=true",
+               f"hydra.run.dir={tmp_path}"), timeout=300)
+    assert {r.run_id for r in offline_runs(tmp_path)} == {run.run_id}
 
 
 def test_reward_weight_sweep_offline_end_to_end(reward_sweep):
