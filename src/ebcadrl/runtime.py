@@ -134,22 +134,22 @@ def emulated_slowdown(n: int = 256, repeats: int = 5) -> float:
 
 
 # ------------------------------------------------------------------------------ device, threads, allocator
-def resolve_device(name: str) -> torch.device:
-    """``trainer.device``: ``auto`` picks CUDA when present, else the named device."""
+def resolve_device(name: str, key: str = "trainer.device") -> torch.device:
+    """The device ``name`` (``auto``: CUDA when present, else the CPU); a device this machine lacks is a
+    ``ValueError`` naming ``key`` (the config key or option that gave ``name``)."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
         device = torch.device(name)
     except RuntimeError:
-        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}") from None
+        raise ValueError(f"{key} must be auto, cpu, cuda or cuda:N, got {name!r}") from None
     if device.type not in ("cpu", "cuda"):
-        raise ValueError(f"trainer.device must be auto, cpu, cuda or cuda:N, got {name!r}")
+        raise ValueError(f"{key} must be auto, cpu, cuda or cuda:N, got {name!r}")
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"trainer.device={name!r} but CUDA is not available here: use trainer.device=auto "
-                         "or cpu")
+        raise ValueError(f"{key}={name!r} but CUDA is not available here: use {key}=auto or cpu")
     count = torch.cuda.device_count() if device.type == "cuda" else 0
     if device.type == "cuda" and device.index is not None and device.index >= count:
-        raise ValueError(f"trainer.device={name!r} but this machine has {count} CUDA devices")
+        raise ValueError(f"{key}={name!r} but this machine has {count} CUDA devices")
     return device
 
 

@@ -20,7 +20,7 @@ from ebcadrl.bench.options import PRECISIONS, SECTIONS, BenchOptions
 from ebcadrl.bench.output import add_serial_ratios, format_table
 from ebcadrl.bench.sim import run_sim
 from ebcadrl.bench.train import run_train
-from ebcadrl.runtime import choose_precision, tune_allocator
+from ebcadrl.runtime import choose_precision, resolve_device, tune_allocator
 from ebcadrl.training.checkpoint import write_text_atomic
 
 # seconds for `bench all` (by --quick): inside the 10 and 1 minutes it promises, with start-up to spare
@@ -98,22 +98,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def resolve_bench_device(name: str) -> torch.device:
-    """``auto`` → CUDA when present, else CPU; a CUDA device without CUDA is a ``ValueError``."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ValueError(f"--device {name}: expected cpu, cuda, cuda:N or auto") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: CUDA is not available on this machine (torch "
-                         f"{torch.__version__}, built {'with' if torch.version.cuda else 'without'} CUDA)")
-    if device.type not in ("cpu", "cuda"):
-        raise ValueError(f"--device {name}: expected cpu, cuda, cuda:N or auto")
-    return device
-
-
 def options_from_args(args: argparse.Namespace) -> BenchOptions:
     """``BenchOptions`` from the parsed command line, with the (quick) defaults filled in."""
     q = args.quick
@@ -130,7 +114,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
     if args.schedule and (args.schedule < 2 or args.epsilon is not None):
         raise ValueError(f"--schedule must be >= 2 and without --epsilon, got {args.schedule}"
                          + (f" with --epsilon {args.epsilon}" if args.epsilon is not None else ""))
-    device = resolve_bench_device(args.device)
+    device = resolve_device(args.device, "--device")
     return BenchOptions(
         device=device,
         threads=args.threads,
