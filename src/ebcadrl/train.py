@@ -24,7 +24,7 @@ from ebcadrl.training.builders import build_trainer
 from ebcadrl.training.checkpoint import CheckpointError, OutputError
 from ebcadrl.training.loggers import close_logger
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
-from ebcadrl.training.sweeps import record_failure
+from ebcadrl.training.sweeps import run_job
 from ebcadrl.training.trainer import TrainingDiverged
 from ebcadrl.training.wandb_run import hydra_metadata
 
@@ -93,21 +93,7 @@ def main(dcfg: DictConfig) -> float:
     (the test split never chooses anything). In a multirun a failed job is logged and recorded and
     returns NaN, so that the sweep goes on (``training/sweeps.py`` lists the failures at its end)."""
     hc = HydraConfig.get()
-    if hc.mode.name != "MULTIRUN":
-        try:
-            return train_job(dcfg, hc)
-        except JobRefused as err:
-            raise SystemExit(f"ebcadrl.train: {err}") from None
-    try:
-        return train_job(dcfg, hc)
-    except JobRefused as err:
-        message = str(err)
-        log.error("ebcadrl.train: %s", message)
-    except Exception as err:  # any failure of one job: the sweep's other jobs still run
-        log.exception("ebcadrl.train: job %s failed", hc.job.num)
-        message = f"{type(err).__name__}: {err}"
-    record_failure(hc.sweep.dir, hc.job.num, list(hc.overrides.task), message)
-    return math.nan
+    return run_job("ebcadrl.train", hc, lambda: train_job(dcfg, hc), refusals=(JobRefused,), failed=math.nan)
 
 
 if __name__ == "__main__":
