@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import re
+
 import imageio.v2 as iio
 import numpy as np
 import pytest
+import yaml
+from omegaconf import OmegaConf
 from PIL import Image
 
-from ebcadrl.render import main
+from ebcadrl.render import RenderConfig, check_options, main
 from ebcadrl.training.builders import make_env
 from ebcadrl.training.episodes import run_episodes
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger
@@ -16,9 +20,11 @@ from ebcadrl.training.wandb_run import log_episode_video
 from ebcadrl.viz.drawing import FRAME_DPI, FRAME_SIZE_IN, SNAPSHOT_DPI, render_frames
 from ebcadrl.viz.episode import episode_from_steps, record_episode
 from ebcadrl.wandb_offline import offline_runs
+from programs import run_program
 from test_evaluate import TINY_OVERRIDES, make_tiny_run
 
 SHORT = ["env.time_limit=4.0", "reward.t_pref=2.0"]  # at most 16 steps: 17 frames
+SHORTER = ["env.time_limit=2.0", "reward.t_pref=1.0"]  # at most 9 frames
 FRAME_W, FRAME_H = (round(x * FRAME_DPI) for x in FRAME_SIZE_IN)
 
 
@@ -65,11 +71,13 @@ def test_episode_from_any_row_of_a_batched_rollout():
     assert ep.num_frames <= 17 and ep.outcome != "running"
 
 
-def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path):
+def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     out = tmp_path / "render"
-    written = main([f"run={tiny_run}", "seed=3", "t=1.0", f"out={out}", *SHORT])
-    png, gif, mp4 = sorted(written, key=lambda p: ("png", "gif", "mp4").index(p.suffix[1:]))
-    source = resolve_source({"run": str(tiny_run)}, SHORT)
+    run_program(main, f"run={tiny_run}", "seed=3", "t=1.0", f"out={out}", *SHORTER)
+    assert [p.name for p in tmp_path.iterdir()] == ["render"]  # no outputs/<date> or .hydra of Hydra's
+    png, gif, mp4 = sorted(out.iterdir(), key=lambda p: ("png", "gif", "mp4").index(p.suffix[1:]))
+    source = resolve_source({"run": str(tiny_run)}, SHORTER)
     env = make_env(source.cfg, split="test", num_envs=1)
     expected = record_episode(env, source.make_policy(env), 3).num_frames  # the same deterministic episode
 
@@ -88,16 +96,45 @@ def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path):
     assert len(frames) == expected and frames[0].shape == (FRAME_H, FRAME_W, 3)
 
 
-def test_cli_single_format_and_bad_arguments(tmp_path):
-    written = main(["policy=orca", "format=gif", "seed=0", f"out={tmp_path}", *TINY_OVERRIDES, *SHORT])
-    assert [p.suffix for p in written] == [".gif"]
-    with pytest.raises(ValueError, match="format=webm"):
-        main(["policy=orca", "format=webm"])
-    with pytest.raises(ValueError, match="seed=-1"):
-        main(["policy=orca", "seed=-1"])
-    for seed in (2**32, 2**63, 10**20):  # aliased, or an int64 overflow traceback before
-        with pytest.raises(ValueError, match=rf"seed={seed}: must be below 4294967296"):
-            main(["policy=orca", f"seed={seed}"])
+def test_a_multirun_renders_each_scene_in_one_format(tmp_path):
+    run_program(main, "-m", "policy=orca", "format=png", "seed=0,1", "t=0", f"out={tmp_path / 'png'}",
+                f"hydra.sweep.dir={tmp_path / 'sweep'}", *TINY_OVERRIDES, *SHORT)
+    assert sorted(p.name for p in (tmp_path / "png").iterdir()) == ["test_scene0_t0.00.png",
+                                                                      "test_scene1_t0.00.png"]
+    assert [p.name for p in (tmp_path / "sweep").iterdir()] == ["multirun.yaml"]  # no job dirs
+
+
+@pytest.mark.parametrize(("key", "value", "message"), [
+    ("format", "webm", "format=webm: expected png, gif, mp4 or all"),
+    ("seed", -1, "seed=-1: must be >= 0"),
+    *[("seed", seed, f"seed={seed}: must be below 4294967296 (scene ids are counted modulo 2**32")
+      for seed in (2**32, 2**63, 10**20)],  # aliased, or an int64 overflow traceback before
+    ("fps", 0.0, "fps=0.0: must be >= 0.001"),
+    ("t", -1.0, "t=-1.0: must be >= 0.0"),
+])
+def test_bad_arguments_name_the_argument(key, value, message):
+    dcfg = OmegaConf.structured(RenderConfig)
+    dcfg[key] = value
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_options(dcfg)
+
+
+def test_a_refused_argument_ends_the_command_with_one_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as refused:
+        run_program(main, "policy=orca", f"seed={2**32}")
+    assert str(refused.value.code) == ("ebcadrl.render: seed=4294967296: must be below 4294967296 (scene ids "
+                                       "are counted modulo 2**32: scene k + 2**32 would be scene k)")
+    assert not list(tmp_path.iterdir())
+
+
+def test_cfg_job_names_the_render_keys(capsys):
+    run_program(main, "--cfg", "job", "policy=orca", "seed=7", "format=png", "t=2")
+    keys = yaml.safe_load(capsys.readouterr().out)
+    assert (keys["seed"], keys["format"], keys["t"], keys["fps"]) == (7, "png", 2.0, None)
+    with pytest.raises(SystemExit):
+        run_program(main, "policy=orca", "episodes=3")  # an evaluate key, not a render key
+    assert capsys.readouterr().err.splitlines()[0] == "Could not override 'episodes'."
 
 
 def test_log_episode_video_lands_on_its_validation_step(orca_episode, tmp_path, monkeypatch):

@@ -24,6 +24,7 @@ from ebcadrl.config import CONF_DIR, register_configs, to_objects, validate_conf
 from ebcadrl.evaluate import main as evaluate_main
 from ebcadrl.train import run
 from ebcadrl.wandb_offline import read_wandb_records
+from programs import run_program
 
 REPO = Path(__file__).resolve().parents[1]
 METHODS = ["eb_cadrl", "eb_cadrl_no_type", "sarl", "sarl_gp", "cadrl", "lstm_rl"]
@@ -233,10 +234,11 @@ def test_final_test_plays_the_chosen_checkpoint(tmp_path, which):
     overrides = ["+experiment=smoke", *FAST, f"trainer.test_checkpoint={which}"]
     summary, _ = run(compose_cfg(*overrides), tmp_path)
     ckpt = tmp_path / "checkpoints" / f"{which}.pt"
-    result = evaluate_main([f"checkpoint={ckpt}", "split=test", "episodes=4", "progress=false",
-                            f"out={tmp_path / 'eval_again'}", *overrides])
+    run_program(evaluate_main, f"checkpoint={ckpt}", "split=test", "episodes=4", "progress=false",
+                f"out={tmp_path / 'eval_again'}", *overrides)
+    evaluated = json.loads((tmp_path / "eval_again" / "eval" / "test" / "metrics.json").read_text())
     for key in ("SR", "CR", "Time", "WS", "discounted_return", "env_steps"):
-        a, b = result.summary[key], summary[key]
+        a, b = evaluated[key], summary[key]
         assert a == b or (math.isnan(a) and math.isnan(b)), key  # Time is NaN without a success
 
 

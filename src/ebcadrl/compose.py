@@ -1,6 +1,6 @@
-"""Configs composed outside ``@hydra.main``: from ``conf/`` with Hydra overrides (``compose_config``), or
-a training run's ``config.yaml`` with overrides applied (``load_run_config``), both checked against the
-schema."""
+"""Training configs composed apart from a program's own: from ``conf/`` with Hydra overrides
+(``compose_config``), or a training run's ``config.yaml`` with overrides applied (``load_run_config``),
+both checked against the schema."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override
 from hydra.errors import HydraException
@@ -20,10 +21,15 @@ _MISSING = object()
 
 
 def compose_config(overrides: Sequence[str]) -> DictConfig:
-    """The config of ``conf/config.yaml`` with Hydra ``overrides`` (full grammar, schema-checked)."""
+    """The config of ``conf/config.yaml`` with Hydra ``overrides`` (full grammar, schema-checked).
+
+    Inside a running ``@hydra.main`` program (``ebcadrl.evaluate``), whose configs are ``conf/``'s too,
+    it composes with that program's Hydra, which may not be initialized twice."""
     register_configs()
     check_presets(overrides, CONF_DIR)
     try:
+        if GlobalHydra.instance().is_initialized():
+            return compose(config_name="config", overrides=list(overrides))
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             return compose(config_name="config", overrides=list(overrides))
     except (HydraException, OmegaConfBaseException) as err:

@@ -18,7 +18,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ebcadrl.models.factory import ModelConfig, build_value_network
 from ebcadrl.policy.lookahead import PolicyConfig, validate_policy
@@ -278,6 +278,20 @@ def register_configs() -> None:
     ConfigStore.instance().store(name="config_schema", node=Config)
     if not OmegaConf.has_resolver("short_dirname"):
         OmegaConf.register_new_resolver("short_dirname", short_dirname)
+
+
+def program_options(schema: type[Config]) -> DictConfig:
+    """The keys that a program's schema (a ``Config`` subclass) adds to ``Config``, as a node of type
+    ``schema``.
+
+    Merged after the training config in the program's defaults list (``conf/evaluate.yaml``), it makes
+    the root a ``schema``: the program's own keys then take overrides and refuse typos as the training
+    keys do. A whole ``schema`` would reset the composed training values to the dataclass defaults."""
+    node = OmegaConf.structured(schema)
+    with open_dict(node):
+        for f in fields(Config):
+            del node[f.name]
+    return node
 
 
 def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:

@@ -1,6 +1,10 @@
-"""``python -m ebcadrl.evaluate run=<run dir> split=test``: the paper's Table-1 metrics of one policy.
+"""``ebcadrl-evaluate run=<run dir> split=test``: the paper's Table-1 metrics of one policy.
 
-Arguments are ``key=value`` pairs, Hydra style. Exactly one policy source:
+A Hydra app (``conf/evaluate.yaml``): the evaluation's own keys (``EvaluateConfig``) over the training
+config, which every other override configures (``entities.child.count=[3,3]``, ``env=circle_crossing``,
+``+experiment=sarl_gp``); ``--help`` lists the keys, ``--cfg job`` prints the composed config, and ``-m``
+sweeps them (``-m run=a,b split=val,test``, with the launchers of ``conf/hydra/launcher``). Exactly one
+policy source:
 
 ====================  ===============================================================================
 ``run=<dir>``         a training run: its ``config.yaml`` and ``checkpoints/best.pt`` (else ``last.pt``);
@@ -16,8 +20,8 @@ Options: ``split=val|test`` (default test), ``episodes=N`` (default 500 val / 10
 (envs stepped together; default ``min(trainer.eval_num_envs, N)``), ``device=auto|cpu|cuda[:k]``,
 ``out=<dir>``, ``name=<label>``, ``log=true|false`` (log ``<split>/…`` and the episodes to the run's
 logger: a run's own W&B run, re-attached by its id; a new ``evaluate`` W&B run for other sources),
-``progress=true|false``. Every other argument is a Hydra override of the config, e.g.
-``entities.child.count=[3,3]``, ``env=circle_crossing``, ``+experiment=sarl_gp``.
+``progress=true|false``. Hydra's grammar quotes a path with ``=`` or ``,`` in it, as sweep job dirs
+have: ``"run='multirun/eb_cadrl/<date>/0-seed=1'"``.
 
 Output: ``eval/<split>/episodes.csv`` (one row per episode, ``metrics.CSV_COLUMNS``),
 ``eval/<split>/metrics.json`` (``metrics.summarize`` keys plus ``env_steps``, ``wall_s``,
@@ -28,25 +32,26 @@ the training's own test (its ``metrics.json``, ``episodes.csv`` and ``info.json`
 finished run reads) and an evaluation never writes there: it writes to ``eval/<split>-episodes=<N>``,
 plus ``checkpoint=<choice>`` when one was named and the config overrides, e.g.
 ``eval/test-episodes=1000`` or ``eval/val-episodes=2,entities.child.count=_2,2_``. ``batch`` and
-``device`` name no folder: the scenes and the policy are the same.
+``device`` name no folder: the scenes and the policy are the same. Hydra writes nothing of its own but
+a multirun's ``multirun/evaluate/<date>/multirun.yaml``.
 """
 
 from __future__ import annotations
 
 import json
 import re
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import hydra
 import torch
-from omegaconf import OmegaConf
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
 
-from ebcadrl.arguments import parse_bool, parse_int, split_arguments
-from ebcadrl.config import Config, short_dirname
+from ebcadrl.config import CONF_DIR, Config, short_dirname
 from ebcadrl.metric_labels import EVAL_PRINT_METRICS, format_value
 from ebcadrl.metrics import EpisodeRecord, write_episodes_csv
 from ebcadrl.models.compiled import FrozenValueNetwork
@@ -54,15 +59,33 @@ from ebcadrl.runtime import configure_torch, cpu_model, resolve_device
 from ebcadrl.training.builders import discount_of, make_env, resolve_precisions
 from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger, read_run_id
-from ebcadrl.training.policy_sources import Policy, PolicySource, resolve_source
+from ebcadrl.training.policy_sources import (
+    Policy,
+    PolicySource,
+    SourceConfig,
+    config_overrides,
+    register_source_program,
+    resolve_source,
+    source_options,
+)
+from ebcadrl.training.sweeps import run_job
 from ebcadrl.training.wandb_run import TABLE_SUFFIX, log_csv_table, run_identity
 from ebcadrl.wandb_offline import read_offline_run
 
 DEFAULT_EPISODES = {"val": 500, "test": 1000}
-EVAL_OPTIONS = {
-    "run": None, "checkpoint": None, "release": None, "policy": None, "split": "test", "episodes": None,
-    "batch": None, "device": None, "out": None, "name": None, "log": "false", "progress": "true",
-}
+
+
+@dataclass
+class EvaluateConfig(SourceConfig):
+    """``ebcadrl.evaluate``'s keys over the training config (the module docstring)."""
+
+    episodes: int | None = None  # default DEFAULT_EPISODES[split]
+    batch: int | None = None  # envs stepped together; default min(trainer.eval_num_envs, episodes)
+    log: bool = False  # log the metrics and the episodes to the run's logger (W&B: the run's own run)
+    progress: bool = True
+
+
+register_source_program("evaluate", EvaluateConfig)
 
 
 def overrides_slug(overrides: Sequence[str]) -> str:
@@ -209,23 +232,26 @@ def format_summary(summary: Mapping[str, float], title: str) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> EvalResult:
-    """The command line (see the module docstring)."""
-    options, overrides = split_arguments(sys.argv[1:] if argv is None else argv, EVAL_OPTIONS)
-    split = options["split"]
+def evaluate(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Sequence[str]) -> EvalResult:
+    """One evaluation: ``dcfg`` the composed ``EvaluateConfig``, ``choices`` its config-group choices
+    and ``task_overrides`` the command line's overrides (``hydra.overrides.task``)."""
+    split = dcfg.split
     if split not in DEFAULT_EPISODES:
         raise ValueError(f"split={split}: expected val or test")
-    source = resolve_source(options, overrides)
+    for key in ("episodes", "batch"):
+        if dcfg[key] is not None and dcfg[key] < 1:
+            raise ValueError(f"{key}={dcfg[key]}: must be >= 1")
+    overrides = config_overrides(task_overrides, EvaluateConfig)
+    source = resolve_source(source_options(dcfg, choices), overrides)
     cfg = source.cfg
-    episodes = parse_int("episodes", options["episodes"]) if options["episodes"] else DEFAULT_EPISODES[split]
-    batch = parse_int("batch", options["batch"]) if options["batch"] else cfg.trainer.eval_num_envs
-    batch = min(batch, episodes)
-    device = resolve_device(options["device"] or cfg.trainer.device)
+    episodes = dcfg.episodes or DEFAULT_EPISODES[split]
+    batch = min(dcfg.batch or cfg.trainer.eval_num_envs, episodes)
+    device = resolve_device(dcfg.device or cfg.trainer.device)
     configure_torch(cfg.trainer.threads, cfg.seed)
     precisions = resolve_precisions(cfg, device)
     result = evaluate_source(source, split=split, episodes=episodes, batch=batch, device=device,
-                             progress=parse_bool("progress", options["progress"]))
-    out_dir = output_dir(source, split, overrides, options["out"], episodes, options["checkpoint"])
+                             progress=dcfg.progress)
+    out_dir = output_dir(source, split, overrides, dcfg.out, episodes, dcfg.checkpoint)
     info = {"source": source.kind, "name": source.name, "method": cfg.method, "weights": source.weights,
             "run": source.run_dir, "training_episode": source.episode, "split": split, "episodes": episodes,
             "batch": batch, "device": str(device), "cpu": cpu_model(),
@@ -238,19 +264,19 @@ def main(argv: Sequence[str] | None = None) -> EvalResult:
           f"{s['env_steps_per_s']:.0f} env steps/s (batch {batch}, {device}"
           f"{f'; value network {result.acting}' if result.acting else ''})")
     print(f"  wrote {out_dir}/episodes.csv, metrics.json")
-    if parse_bool("log", options["log"]):
+    if dcfg.log:
         log_results(source, result, source.run_dir or out_dir.parent.parent)
     return result
 
 
-def cli() -> None:
-    """The console script ``ebcadrl-evaluate`` (and ``python -m ebcadrl.evaluate``): a bad argument exits with
-    one line."""
-    try:
-        main()
-    except ValueError as err:
-        sys.exit(f"ebcadrl.evaluate: {err}")
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="evaluate")
+def main(dcfg: DictConfig) -> None:
+    """The console script ``ebcadrl-evaluate`` (and ``python -m ebcadrl.evaluate``): a refused argument
+    ends a single run with one line; in a multirun it is recorded and the sweep goes on."""
+    hc = HydraConfig.get()
+    run_job("ebcadrl.evaluate", hc, lambda: evaluate(dcfg, hc.runtime.choices, hc.overrides.task),
+            refusals=(ValueError,), failed=None)
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -1,27 +1,40 @@
-"""``python -m ebcadrl.render run=<run dir> seed=<scene id>``: one scene as a snapshot PNG, a GIF and an MP4.
+"""``ebcadrl-render run=<run dir> seed=<scene id>``: one scene as a snapshot PNG, a GIF and an MP4.
 
-Arguments (``key=value``): a policy source as for ``ebcadrl.evaluate`` (``run=<dir>`` with optional
-``checkpoint=best|last|<path>``, ``checkpoint=<path> +experiment=<preset>``, ``release=<path>`` or
-``policy=orca``); ``seed=<scene id>`` (scene ``k`` of the split, default 0); ``split=val|test|train``
-(default test); ``t=<seconds>`` (snapshot time, default 10 s or the episode's end if sooner);
-``format=png|gif|mp4|all`` (default all); ``fps=<frames/s>`` (default real time, 1/Δt);
-``out=<dir>`` (default ``<run>/render``, else ``outputs/render/<name>``); ``device=``. Other arguments
-are config overrides (``entities.child.count=[3,3]``).
+A Hydra app (``conf/render.yaml``) as ``ebcadrl.evaluate`` is, with its policy sources (``run=<dir>``
+with optional ``checkpoint=best|last|<path>``, ``checkpoint=<path> +experiment=<preset>``,
+``release=<path>`` or ``policy=orca``) and its own keys (``RenderConfig``): ``seed=<scene id>`` (scene
+``k`` of the split, default 0; here not the training seed); ``split=val|test|train`` (default test);
+``t=<seconds>`` (snapshot time, default 10 s or the episode's end if sooner); ``format=png|gif|mp4|all``
+(default all); ``fps=<frames/s>`` (default real time, 1/Δt); ``out=<dir>`` (default ``<run>/render``,
+else ``outputs/render/<name>``); ``device=``. Other overrides configure the played policy's config
+(``entities.child.count=[3,3]``); ``--help``, ``--cfg job`` and ``-m`` (``-m seed=0,1,2``) work.
 
 The recording, drawing and video writing are the library package ``ebcadrl.viz``.
 """
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from ebcadrl.arguments import parse_float, parse_int, split_arguments
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from ebcadrl.config import CONF_DIR
 from ebcadrl.metric_labels import method_label
 from ebcadrl.runtime import configure_torch, resolve_device
 from ebcadrl.training.builders import make_env, resolve_precisions
-from ebcadrl.training.policy_sources import resolve_source
+from ebcadrl.training.policy_sources import (
+    SourceConfig,
+    config_overrides,
+    register_source_program,
+    resolve_source,
+    source_options,
+)
+from ebcadrl.training.sweeps import run_job
 from ebcadrl.viz.drawing import render_frames, save_snapshot
 from ebcadrl.viz.episode import record_episode
 from ebcadrl.viz.video import write_gif, write_mp4
@@ -29,37 +42,57 @@ from ebcadrl.viz.video import write_gif, write_mp4
 DEFAULT_SNAPSHOT_T = 10.0  # s, the paper's simulator figure
 FORMATS = ("png", "gif", "mp4")
 MAX_SCENE_ID = 1 << 32  # the scene counter of sim/rng.py is taken modulo 2**32
+MIN_FPS = 1e-3
 
 
-RENDER_OPTIONS = {
-    "run": None, "checkpoint": None, "release": None, "policy": None, "seed": "0", "split": "test", "t": None,
-    "format": "all", "fps": None, "out": None, "name": None, "device": None,
-}
+@dataclass
+class RenderConfig(SourceConfig):
+    """``ebcadrl.render``'s keys over the training config (the module docstring); ``seed``, the
+    training config's key, names the scene."""
+
+    t: float | None = None  # s, the snapshot's time; default min(DEFAULT_SNAPSHOT_T, the episode's end)
+    format: str = "all"  # png | gif | mp4 | all
+    fps: float | None = None  # frames/s of the GIF and MP4; default real time, 1 / env.time_step
 
 
-def main(argv: Sequence[str] | None = None) -> list[Path]:
-    """The command line (see the module docstring); returns the files written."""
-    options, overrides = split_arguments(sys.argv[1:] if argv is None else argv, RENDER_OPTIONS)
-    split, fmt = options["split"], options["format"]
-    if split not in ("train", "val", "test"):
-        raise ValueError(f"split={split}: expected train, val or test")
-    if fmt not in (*FORMATS, "all"):
-        raise ValueError(f"format={fmt}: expected png, gif, mp4 or all")
-    scene = parse_int("seed", options["seed"], minimum=0, below=MAX_SCENE_ID,
-                      why="scene ids are counted modulo 2**32: scene k + 2**32 would be scene k")
-    source = resolve_source(options, overrides)
+register_source_program("render", RenderConfig)
+
+
+def check_options(dcfg: DictConfig) -> None:
+    """``ValueError`` naming the first of ``dcfg``'s render keys out of its range."""
+    if dcfg.split not in ("train", "val", "test"):
+        raise ValueError(f"split={dcfg.split}: expected train, val or test")
+    if dcfg.format not in (*FORMATS, "all"):
+        raise ValueError(f"format={dcfg.format}: expected png, gif, mp4 or all")
+    if dcfg.seed < 0:
+        raise ValueError(f"seed={dcfg.seed}: must be >= 0")
+    if dcfg.seed >= MAX_SCENE_ID:
+        raise ValueError(f"seed={dcfg.seed}: must be below {MAX_SCENE_ID} (scene ids are counted modulo "
+                         "2**32: scene k + 2**32 would be scene k)")
+    if dcfg.fps is not None and not dcfg.fps >= MIN_FPS:
+        raise ValueError(f"fps={dcfg.fps}: must be >= {MIN_FPS}")
+    if dcfg.t is not None and not dcfg.t >= 0:
+        raise ValueError(f"t={dcfg.t}: must be >= 0.0")
+
+
+def render(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Sequence[str]) -> list[Path]:
+    """One scene's files: ``dcfg`` the composed ``RenderConfig``, ``choices`` its config-group choices
+    and ``task_overrides`` the command line's overrides (``hydra.overrides.task``); returns the files
+    written."""
+    check_options(dcfg)
+    split, fmt, scene = dcfg.split, dcfg.format, dcfg.seed
+    overrides = config_overrides(task_overrides, RenderConfig, also=("seed",))  # seed: the scene here
+    source = resolve_source(source_options(dcfg, choices), overrides)
     cfg = source.cfg
     configure_torch(cfg.trainer.threads, cfg.seed)
-    device = resolve_device(options["device"] or cfg.trainer.device)
+    device = resolve_device(dcfg.device or cfg.trainer.device)
     resolve_precisions(cfg, device)
     env = make_env(cfg, split=split, num_envs=1, device=device, action_mode=source.action_mode)
     episode = record_episode(env, source.make_policy(env), scene)
-    fps = parse_float("fps", options["fps"], minimum=1e-3) if options["fps"] else 1.0 / cfg.env.time_step
-    t = min(DEFAULT_SNAPSHOT_T, float(episode.time[-1]))
-    if options["t"] is not None:
-        t = parse_float("t", options["t"])
-    if options["out"]:
-        out = Path(options["out"])
+    fps = dcfg.fps if dcfg.fps is not None else 1.0 / cfg.env.time_step
+    t = dcfg.t if dcfg.t is not None else min(DEFAULT_SNAPSHOT_T, float(episode.time[-1]))
+    if dcfg.out:
+        out = Path(dcfg.out)
     elif source.run_dir is not None:
         out = source.run_dir / "render"
     else:
@@ -86,14 +119,14 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     return written
 
 
-def cli() -> None:
-    """The console script ``ebcadrl-render`` (and ``python -m ebcadrl.render``): a bad argument exits with
-    one line."""
-    try:
-        main()
-    except ValueError as err:
-        sys.exit(f"ebcadrl.render: {err}")
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="render")
+def main(dcfg: DictConfig) -> None:
+    """The console script ``ebcadrl-render`` (and ``python -m ebcadrl.render``): a refused argument ends
+    a single run with one line; in a multirun it is recorded and the sweep goes on."""
+    hc = HydraConfig.get()
+    run_job("ebcadrl.render", hc, lambda: render(dcfg, hc.runtime.choices, hc.overrides.task),
+            refusals=(ValueError,), failed=[])
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -1,21 +1,24 @@
 """Where a policy comes from: a training run (its config and a checkpoint), one of our checkpoints with
 a composed config, the authors' release state_dict (its network's shape read off the weights) or the
-non-learned ORCA robot, resolved into a ``PolicySource`` that builds the policy for an env."""
+non-learned ORCA robot, resolved into a ``PolicySource`` that builds the policy for an env; and the
+config of the programs that play one (``SourceConfig``: ``ebcadrl.evaluate``, ``ebcadrl.render``)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Collection, Mapping, Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import torch
+from hydra.core.config_store import ConfigStore
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torch import nn
 
 from ebcadrl.compose import compose_config, load_run_config
-from ebcadrl.config import Config, to_objects, validate_config
+from ebcadrl.config import Config, program_options, register_configs, to_objects, validate_config
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.models.release import load_value_network_weights
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
@@ -25,10 +28,52 @@ from ebcadrl.training.builders import make_lookahead, make_value_network
 from ebcadrl.training.checkpoint import load_checkpoint
 
 SOURCE_KEYS = ("run", "checkpoint", "release", "policy")
+ORCA = "orca"  # policy=orca: the ORCA robot, an option of the ``policy`` group in these programs
 # Release checkpoints: first-layer input width → the preset whose reward and features they were trained with.
 RELEASE_PRESETS = {17: "eb_cadrl", 13: "sarl_gp"}
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
+
+
+@dataclass
+class SourceConfig(Config):
+    """A program that plays one policy: its own keys over the training config, which its other
+    overrides configure (``entities.child.count=[3,3]``, ``env=circle_crossing``, ``+experiment=…``).
+
+    The policy source is exactly one of ``run``, ``checkpoint`` (alone; with ``run``, another checkpoint
+    of that run: ``best``, ``last`` or a path), ``release`` and ``policy=orca``."""
+
+    run: str | None = None  # a training run dir
+    checkpoint: str | None = None
+    release: str | None = None  # the authors' SARL state_dict
+    split: str = "test"
+    out: str | None = None  # where results go; default: in the run dir, else under outputs/
+    name: str | None = None  # the policy's label (default from the method and the source)
+    device: str | None = None  # auto | cpu | cuda[:k]; default trainer.device
+
+
+def register_source_program(name: str, schema: type[SourceConfig]) -> None:
+    """Register what ``conf/<name>.yaml`` composes: the training config's schema, ``<name>_options``
+    (the keys ``schema`` adds: ``config.program_options``) and ``policy=orca``."""
+    register_configs()
+    store = ConfigStore.instance()
+    store.store(name=f"{name}_options", node=program_options(schema))
+    store.store(group="policy", name=ORCA, node={})  # the lookahead's settings do not apply to ORCA
+
+
+def source_options(dcfg: DictConfig, choices: Mapping[str, Any]) -> dict[str, str | None]:
+    """The ``resolve_source`` options of a program's composed config and its Hydra group ``choices``."""
+    return {"run": dcfg.run, "checkpoint": dcfg.checkpoint, "release": dcfg.release, "name": dcfg.name,
+            "policy": ORCA if choices.get("policy") == ORCA else None}
+
+
+def config_overrides(overrides: Sequence[str], schema: type[SourceConfig],
+                     also: Collection[str] = ()) -> list[str]:
+    """A job's overrides (``hydra.overrides.task``) less the program's own keys (those ``schema`` adds,
+    ``policy`` and ``also``): the overrides of the played policy's config, as written."""
+    own = {f.name for f in fields(schema)} - {f.name for f in fields(Config)} | {"policy", *also}
+    parsed = OverridesParser.create().parse_overrides(list(overrides))
+    return [o.input_line for o in parsed if o.key_or_group not in own]
 
 
 def _has_override(overrides: Sequence[str], key: str) -> bool:
