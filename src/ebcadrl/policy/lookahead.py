@@ -109,6 +109,7 @@ def candidate_inputs(
     wall_center: Tensor | None = None,
     wall_half_size: Tensor | None = None,
     wall_view: Tensor | None = None,
+    wall_grid: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """What the value network and the argmax need for every candidate of ``B`` envs and ``A`` actions.
 
@@ -117,7 +118,8 @@ def candidate_inputs(
     ``oracle``: the entities move to the observation's preview of their next step; otherwise at their
     current velocity for ``time_step`` s. ``typed_features``: append the entity-type one-hot.
     Walls (``WALL_KEYS``, optional): ``wall_center``/``wall_half_size`` ``[B, W, 2]`` m and
-    ``wall_view`` ``[B, N]``, scored as ``score_robot_moves`` scores them.
+    ``wall_view`` ``[B, N]``, and ``wall_grid`` ``[B, 2]`` with the release's grid test, scored as
+    ``score_robot_moves`` scores them.
 
     Returns the candidates' reward and outcome ``[B, A]`` (the env's reward function on the move), the
     value network's input for the next joint states ``[B, A, N, F]`` and their ``present`` mask
@@ -146,6 +148,7 @@ def candidate_inputs(
         wall_center=wall_center,
         wall_half_size=wall_half_size,
         wall_view=wall_view,
+        wall_grid=wall_grid,
     )
     per_action = (*batch, A, N)
     features = robot_centric_features(

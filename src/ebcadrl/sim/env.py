@@ -12,6 +12,7 @@ test counts.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import torch
@@ -21,9 +22,9 @@ from torchrl.envs import EnvBase
 
 from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, EntitiesConfig, RobotConfig
-from ebcadrl.sim.orca import orca_velocities, preferred_velocity
+from ebcadrl.sim.orca import orca_velocities, preferred_velocity, unit_preferred_velocity
 from ebcadrl.sim.orca_obstacles import ObstacleSet
-from ebcadrl.sim.reward import Outcome, RewardConfig, RewardFunction, validate_reward
+from ebcadrl.sim.reward import REWARD_CLOCKS, Outcome, RewardConfig, RewardFunction, validate_reward
 from ebcadrl.sim.scenarios import (
     ScenarioConfig,
     sample_scenes,
@@ -32,9 +33,11 @@ from ebcadrl.sim.scenarios import (
     validate_scenario,
     wall_view_slots,
 )
+from ebcadrl.sim.scene_file import load_scene_file, scenes_from_file
 from ebcadrl.sim.transition import score_robot_moves
 from ebcadrl.sim.walls import wall_obstacles
 
+PREFERRED_VELOCITIES = ("v_pref", "unit")
 ORCA_RADIUS_PAD = 0.01  # RVO2 drivers inflate every radius by 1 cm (CrowdNav's convention)
 SPLITS = ("train", "val", "test")
 
@@ -49,6 +52,9 @@ class OrcaConfig:
     time_horizon_obst: float = 5.0  # s, RVO2's timeHorizonObst for walls (CrowdNav's 5)
     safety_space: float = 0.0
     static_responsibility: str = "full"
+    # "v_pref": v_pref towards the goal, slowed not to overshoot it (ours); "unit": the release's
+    # (g − p)/max(|g − p|, 1), which RVO2 then clips to v_pref (so no entity exceeds 1 m/s)
+    preferred_velocity: str = "v_pref"
     compile: bool = False  # torch.compile the ORCA step: same bits, faster, compiled once per process
 
 
@@ -62,6 +68,13 @@ class EnvConfig:
     robot_visible: bool = False
     danger_distance: float = 0.3
     scene_seed: int = 0  # seeds the fixed val/test scenes (the train stream follows the run seed)
+    # The release's world (docs/design.md §11); the defaults are the paper's. d_max: R_prox's scale, m
+    # (null: the robot's start-to-goal distance); reward_clock: the time the timeout test and R_time
+    # read (end | start of the step); success_proximity: success pays R_prox + R_time.
+    d_max: float | None = None
+    reward_clock: str = "end"
+    success_proximity: bool = False
+    scenes: str | None = None  # a JSON scene file (sim/scene_file.py) played instead of sampled scenes
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     orca: OrcaConfig = field(default_factory=OrcaConfig)
@@ -92,6 +105,15 @@ def validate_env(cfg: EnvConfig, prefix: str = "env") -> None:
         raise ValueError(
             f"{prefix}.orca.static_responsibility must be 'full' or 'half', got {o.static_responsibility!r}"
         )
+    if o.preferred_velocity not in PREFERRED_VELOCITIES:
+        raise ValueError(f"{prefix}.orca.preferred_velocity must be one of {list(PREFERRED_VELOCITIES)}, "
+                         f"got {o.preferred_velocity!r}")
+    if cfg.d_max is not None and not (math.isfinite(float(cfg.d_max)) and float(cfg.d_max) > 0):
+        raise ValueError(f"{prefix}.d_max must be positive (or null), got {cfg.d_max}")
+    if cfg.reward_clock not in REWARD_CLOCKS:
+        raise ValueError(f"{prefix}.reward_clock must be one of {list(REWARD_CLOCKS)}, got {cfg.reward_clock!r}")
+    if cfg.scenes is not None:
+        load_scene_file(str(cfg.scenes))
 
 
 def orca_step(
@@ -167,12 +189,16 @@ class CrowdNavEnv(EnvBase):
         self.split, self.action_mode = split, action_mode
         self.time_step = float(cfg.time_step)
         self.reward_fn = RewardFunction(
-            reward, time_step=cfg.time_step, time_limit=cfg.time_limit, device=device
+            reward, time_step=cfg.time_step, time_limit=cfg.time_limit, device=device,
+            clock=cfg.reward_clock, success_proximity=cfg.success_proximity,
         )
         types, static = slot_layout(entities, cfg.scenario)
         self.num_entities = int(types.numel())
         self.num_walls = int(cfg.scenario.walls.count)
         self._wall_view = wall_view_slots(entities, cfg.scenario).to(device)  # [N]
+        w = cfg.scenario.walls
+        self._wall_grid = (torch.tensor([float(w.grid_size_m), float(w.grid_resolution)], device=device)
+                           if self.num_walls and w.robot_collision == "grid" else None)
         self._obstacles: ObstacleSet | None = None  # the crowd's walls, batch [B]
         self.actions = holonomic_actions(float(cfg.robot.v_pref)).to(device)  # [81, 2]
         self._scene_stream_seed = 0
@@ -235,6 +261,8 @@ class CrowdNavEnv(EnvBase):
             crowd["wall_view"] = flag(N)
             W = self.num_walls
             walls["walls"] = Composite(center=real(W, 2), half_size=real(W, 2), shape=(B,), device=dev)
+            if self._wall_grid is not None:
+                walls["walls"]["grid"] = real(2)
         self.observation_spec = Composite(
             robot=robot, entities=crowd, info=info, time=real(), d_max=real(), **walls, shape=(B,), device=dev
         )
@@ -322,7 +350,10 @@ class CrowdNavEnv(EnvBase):
         static, present = s["ent_static"], s["ent_present"]
         if self.num_walls:
             present = present & ~self._wall_view  # view discs: the walls are obstacles, not agents
-        pref = preferred_velocity(position, s["ent_goal"], s["ent_v_pref"], dt)
+        if o.preferred_velocity == "unit":
+            pref = unit_preferred_velocity(position, s["ent_goal"])
+        else:
+            pref = preferred_velocity(position, s["ent_goal"], s["ent_v_pref"], dt)
         pref = torch.where(static.unsqueeze(-1), torch.zeros_like(pref), pref)
         radius = s["ent_radius"] + ORCA_RADIUS_PAD + o.safety_space
         max_speed = torch.where(static, torch.zeros_like(s["ent_v_pref"]), s["ent_v_pref"])
@@ -345,14 +376,18 @@ class CrowdNavEnv(EnvBase):
     def _new_state(self, scene_ids: torch.Tensor) -> tuple[TensorDict, ObstacleSet | None]:
         """Simulator state at t = 0 for the given scenes (batch ``[b]``), and its crowd obstacles."""
         robot_cfg = self.cfg.robot
-        scene = sample_scenes(
-            scene_ids,
-            seed=self._scene_stream_seed,
-            entities=self.entities_cfg,
-            robot=robot_cfg,
-            scenario=self.cfg.scenario,
-            device=self.device,
-        )
+        if self.cfg.scenes is not None:
+            scene = scenes_from_file(self.cfg.scenes, scene_ids.cpu(), entities=self.entities_cfg, robot=robot_cfg,
+                                     scenario=self.cfg.scenario).to(self.device)
+        else:
+            scene = sample_scenes(
+                scene_ids,
+                seed=self._scene_stream_seed,
+                entities=self.entities_cfg,
+                robot=robot_cfg,
+                scenario=self.cfg.scenario,
+                device=self.device,
+            )
         b = scene_ids.shape[0]
         zeros2 = torch.zeros(b, 2, device=self.device)
         state = TensorDict(
@@ -371,7 +406,7 @@ class CrowdNavEnv(EnvBase):
                 "ent_present": scene["present"],
                 "ent_static": scene["static"],
                 "time": torch.zeros(b, device=self.device),
-                "d_max": torch.linalg.vector_norm(scene["robot_goal"] - scene["robot_position"], dim=-1),
+                "d_max": self._d_max(scene),
                 "scene_id": scene["scene_id"],
                 "outcome": torch.zeros(b, dtype=torch.int64, device=self.device),
                 "collided_type": torch.full((b,), -1, dtype=torch.int64, device=self.device),
@@ -387,6 +422,12 @@ class CrowdNavEnv(EnvBase):
         obstacles = self._crowd_obstacles(state)
         state["ent_next_position"], state["ent_next_velocity"] = self._entity_preview(state, obstacles)
         return state, obstacles
+
+    def _d_max(self, scene: TensorDict) -> torch.Tensor:
+        """R_prox's scale per scene ``[b]``, m: ``env.d_max``, else the start-to-goal distance."""
+        if self.cfg.d_max is not None:
+            return torch.full(scene.batch_size, float(self.cfg.d_max), device=self.device)
+        return torch.linalg.vector_norm(scene["robot_goal"] - scene["robot_position"], dim=-1)
 
     def _observation(self, s: TensorDict) -> TensorDict:
         """The observation TensorDict (observation spec layout) of the full state ``s``."""
@@ -444,14 +485,19 @@ class CrowdNavEnv(EnvBase):
             out["walls"] = TensorDict(
                 {"center": s["wall_center"], "half_size": s["wall_half_size"]}, batch_size=self.batch_size
             )
+            if self._wall_grid is not None:
+                out["walls", "grid"] = self._wall_grid.expand(self.batch_size[0], 2)
         return out
 
     def _wall_arguments(self, s: TensorDictBase) -> dict:
         """``score_robot_moves``' wall keywords for the state ``s`` (none without walls)."""
         if not self.num_walls:
             return {}
-        return {"wall_center": s["wall_center"], "wall_half_size": s["wall_half_size"],
-                "wall_view": self._wall_view}
+        out = {"wall_center": s["wall_center"], "wall_half_size": s["wall_half_size"],
+               "wall_view": self._wall_view}
+        if self._wall_grid is not None:
+            out["wall_grid"] = self._wall_grid
+        return out
 
     # ---------------------------------------------------------- EnvBase API
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

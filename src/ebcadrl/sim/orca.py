@@ -766,3 +766,12 @@ def preferred_velocity(position: Tensor, goal: Tensor, v_pref: Tensor, time_step
     at_goal = (dist == 0).unsqueeze(-1)
     safe = torch.where(at_goal, 1.0, dist.unsqueeze(-1))
     return torch.where(at_goal, 0.0, d / safe * speed.unsqueeze(-1))
+
+
+def unit_preferred_velocity(position: Tensor, goal: Tensor) -> Tensor:
+    """The authors' release's preferred velocity: ``(goal − p) / max(|goal − p|, 1)``, the unit vector
+    towards the goal, or the offset itself within 1 m of it (RVO2 then keeps the answer within the
+    agent's max speed, v_pref). position, goal: ``[..., N, 2]`` m → ``[..., N, 2]`` m/s."""
+    d = goal - position
+    dist = _sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    return d / torch.clamp(dist, min=1.0).unsqueeze(-1)

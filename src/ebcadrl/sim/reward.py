@@ -16,6 +16,9 @@ import torch
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, TYPE_NAMES
 
 
+REWARD_CLOCKS = ("end", "start")
+
+
 class Outcome(IntEnum):
     """What a step ended in. COLLISION and SUCCESS terminate, TIMEOUT truncates."""
 
@@ -152,6 +155,11 @@ class RewardFunction:
 
     with e* the type attaining d_min (ties to the lowest type id). ``time_step`` and ``time_limit``
     (t_max) in seconds.
+
+    Two options of the world (``env.reward_clock``, ``env.success_proximity``; docs/design.md §11),
+    whose defaults are the paper's: ``clock="start"`` evaluates the timeout test and R_time at the
+    step's start time (the release's ``global_time``) instead of its end; ``success_proximity`` pays
+    R_prox + R_time on success (the release's 1 − d_g/d_max + R_time) instead of ``success`` + R_time.
     """
 
     def __init__(
@@ -161,8 +169,13 @@ class RewardFunction:
         time_step: float,
         time_limit: float,
         device: torch.device | str | None = None,
+        clock: str = "end",
+        success_proximity: bool = False,
     ) -> None:
         validate_reward(cfg)
+        if clock not in REWARD_CLOCKS:
+            raise ValueError(f"env.reward_clock must be one of {list(REWARD_CLOCKS)}, got {clock!r}")
+        self.clock, self.success_proximity = clock, bool(success_proximity)
         if not (math.isfinite(time_step) and time_step > 0):
             raise ValueError(f"env.time_step must be > 0 s, got {time_step}")
         if not (math.isfinite(time_limit) and time_limit > 0):
@@ -235,7 +248,12 @@ class RewardFunction:
         d_min, e_star = d_min.expand(shape), e_star.expand(shape)
 
         at_goal = goal_distance < robot_radius
-        is_timeout = (time >= self.time_limit) & ~at_goal
+        if self.clock == "start":
+            # the release's timeout test comes first and takes no notice of the goal
+            time = time - self.time_step
+            is_timeout = time >= self.time_limit
+        else:
+            is_timeout = (time >= self.time_limit) & ~at_goal
         is_collision = ~is_timeout & (d_min <= 0)
         is_success = ~is_timeout & ~is_collision & at_goal
         d_disc = disc_dist[e_star]
@@ -245,7 +263,8 @@ class RewardFunction:
         prox = 1.0 - goal_distance / d_max
         timeout_reward = prox if cfg.proximity else zero + cfg.timeout
         collision_reward = coll_pen[e_star] + (prox if cfg.proximity else zero)
-        success_reward = cfg.success + (self.time_reward(time) if cfg.time_bonus else zero)
+        success_base = prox if self.success_proximity else zero + cfg.success
+        success_reward = success_base + (self.time_reward(time) if cfg.time_bonus else zero)
         discomfort_reward = (d_min - d_disc) * disc_pen[e_star] * self.time_step
 
         reward = torch.where(

@@ -52,6 +52,9 @@ SPLIT_OFFSETS = {"train": 0, "val": 1 << 40, "test": 2 << 40}
 
 
 WALL_ORIENTATIONS = ("random", "horizontal", "vertical")
+WALL_PLACEMENTS = ("uniform", "lattice")
+WALL_COLLISIONS = ("swept", "grid")
+SPAWN_APART = ("all", "same_type")
 
 
 @dataclass
@@ -66,6 +69,14 @@ class WallConfig:
     slots of type OBSTACLE that nothing collides with): radius ``view_radius`` (default ``width / 2``)
     at ``view_offsets`` metres along the long axis from the centre (default: evenly spaced, see
     :func:`wall_disc_offsets`).
+
+    The authors' release (docs/design.md §11), each a key whose default is ours: ``placement:
+    lattice`` puts the centres on the occupancy grid's cell centres (``grid_resolution`` m cells of a
+    ``grid_size_m`` square map centred at 0: [−4.5, 4.4] for 9 m, 0.1 m), rejected only where the
+    rectangle grown by ``robot.radius + spawn_margin`` on every side (a box, not a distance) holds the
+    robot's start or goal (``uniform``: anywhere in the square, by Euclidean distance).
+    ``robot_collision: grid`` replaces the exact swept robot–rectangle test by the release's grid test
+    at the post-step position (:mod:`ebcadrl.sim.wall_grid`).
     """
 
     count: int = 0
@@ -75,6 +86,10 @@ class WallConfig:
     seen_by_crowd: bool = True
     view_radius: float | None = None
     view_offsets: list[float] | None = None
+    placement: str = "uniform"
+    robot_collision: str = "swept"
+    grid_size_m: float = 9.0
+    grid_resolution: float = 0.1
 
 
 @dataclass
@@ -82,7 +97,10 @@ class ScenarioConfig:
     """Where entities start and go. ``kind``: ``square_crossing`` or ``circle_crossing``; lengths in
     metres (the square, centred at the origin, also bounds obstacles and walls in circle crossing);
     ``spawn_margin``: extra clearance between spawned discs; ``max_attempts``: rounds of candidates
-    per slot before the scene is declared too crowded."""
+    per slot before the scene is declared too crowded. ``spawn_apart``: ``all`` (a moving entity's
+    start clears the robot's start, every disc and wall placed before it, its goal likewise the goals)
+    or ``same_type`` (the authors' release: its start clears only the robot's start and the starts of
+    its own type; goals and walls are not checked)."""
 
     kind: str = "square_crossing"
     square_width: float = 11.0
@@ -90,6 +108,7 @@ class ScenarioConfig:
     spawn_margin: float = 0.1
     walls: WallConfig = field(default_factory=WallConfig)
     max_attempts: int = 200
+    spawn_apart: str = "all"
 
 
 class _Purpose(IntEnum):
@@ -199,6 +218,8 @@ def validate_scenario(scenario: ScenarioConfig, entities: EntitiesConfig, robot:
         raise ValueError(f"scenario.spawn_margin must be non-negative, got {margin}")
     if int(scenario.max_attempts) < 1:
         raise ValueError(f"scenario.max_attempts must be at least 1, got {scenario.max_attempts}")
+    if scenario.spawn_apart not in SPAWN_APART:
+        raise ValueError(f"scenario.spawn_apart must be one of {list(SPAWN_APART)}, got {scenario.spawn_apart!r}")
     _validate_walls(scenario.walls, width)
 
     r_robot = float(robot.radius)
@@ -251,6 +272,16 @@ def _validate_walls(walls: WallConfig, width: float) -> None:
         raise ValueError(f"scenario.walls.view_radius must be positive, got {walls.view_radius}")
     if walls.view_offsets is not None and not all(math.isfinite(float(x)) for x in walls.view_offsets):
         raise ValueError(f"scenario.walls.view_offsets must be finite, got {list(walls.view_offsets)}")
+    for key, allowed in (("placement", WALL_PLACEMENTS), ("robot_collision", WALL_COLLISIONS)):
+        if getattr(walls, key) not in allowed:
+            raise ValueError(f"scenario.walls.{key} must be one of {list(allowed)}, got {getattr(walls, key)!r}")
+    for key in ("grid_size_m", "grid_resolution"):
+        value = float(getattr(walls, key))
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"scenario.walls.{key} must be positive, got {value}")
+    if float(walls.grid_resolution) > float(walls.grid_size_m):
+        raise ValueError(f"scenario.walls.grid_resolution ({walls.grid_resolution}) must not exceed "
+                         f"scenario.walls.grid_size_m ({walls.grid_size_m})")
 
 
 def _check_room(scenario: ScenarioConfig, entities: EntitiesConfig, r_robot: float) -> None:
@@ -501,10 +532,15 @@ class _SceneSampler:
         return start, goal
 
     # ------------------------------------------------------------------------------------- placement
-    def _clear(self, name: str, rows: Rows, x: Tensor, y: Tensor, r: Tensor, ncols: int) -> Tensor:
+    def _clear(
+        self, name: str, rows: Rows, x: Tensor, y: Tensor, r: Tensor, ncols: int, first: int = 0
+    ) -> Tensor:
         """[R, P] whether each candidate disc at (``x``, ``y``) [R, P] of radius ``r`` [R] keeps at least
-        r + r_other + margin from every occupied column ``< ncols`` of the buffer ``name``."""
-        ox, oy, rad, on = (_take(a[:, :ncols], rows) for a in self.occ[name])
+        r + r_other + margin from every occupied column in [``first``, ``ncols``) of the buffer ``name``
+        (all True for an empty range)."""
+        if first >= ncols:
+            return torch.ones_like(x, dtype=torch.bool)
+        ox, oy, rad, on = (_take(a[:, first:ncols], rows) for a in self.occ[name])
         reach = r[:, None] + rad + self.margin
         thr = torch.where(on, reach * reach, -1.0)
         dx = x[:, :, None] - ox[:, None, :]
@@ -627,6 +663,7 @@ class _SceneSampler:
         long_half, short_half = float(walls.length) / 2, float(walls.width) / 2
         robot_reach = torch.full((self.B,), self.r_robot + self.margin)
         everyone = torch.ones(self.B, dtype=torch.bool)
+        lattice = walls.placement == "lattice"
         self.wall_center, self.wall_half = torch.zeros(self.B, W, 2), torch.zeros(self.B, W, 2)
         for w, key in enumerate(keys):
 
@@ -636,17 +673,18 @@ class _SceneSampler:
                 horizontal = u < 0.5 if fixed is None else torch.full_like(u, fixed, dtype=torch.bool)
                 hx = torch.where(horizontal, long_half, short_half)
                 hy = torch.where(horizontal, short_half, long_half)
-                return {
-                    "x": self._symmetric(_Purpose.WALL_X, key, rows, attempt) * (self.h - hx),
-                    "y": self._symmetric(_Purpose.WALL_Y, key, rows, attempt) * (self.h - hy),
-                    "hx": hx,
-                    "hy": hy,
-                }
+                if lattice:
+                    x = self._lattice(_Purpose.WALL_X, key, rows, attempt)
+                    y = self._lattice(_Purpose.WALL_Y, key, rows, attempt)
+                else:
+                    x = self._symmetric(_Purpose.WALL_X, key, rows, attempt) * (self.h - hx)
+                    y = self._symmetric(_Purpose.WALL_Y, key, rows, attempt) * (self.h - hy)
+                return {"x": x, "y": y, "hx": hx, "hy": hy}
 
             def check(rows: Rows, cand: Candidates) -> Tensor:
                 reach = _take(robot_reach, rows)[:, None]
-                return (self._rect_clear("start", rows, cand, reach)
-                        & self._rect_clear("goal", rows, cand, reach))
+                clear = self._rect_box_clear if lattice else self._rect_clear
+                return clear("start", rows, cand, reach) & clear("goal", rows, cand, reach)
 
             failure = self._failure(
                 f"wall {w}",
@@ -671,6 +709,22 @@ class _SceneSampler:
         dx = ((ox - cand["x"]).abs() - cand["hx"]).clamp_min(0)
         dy = ((oy - cand["y"]).abs() - cand["hy"]).clamp_min(0)
         return dx * dx + dy * dy >= reach * reach
+
+    def _rect_box_clear(self, name: str, rows: Rows, cand: Candidates, reach: Tensor) -> Tensor:
+        """[R, K] whether the robot's point (column 0 of buffer ``name``) lies outside each candidate
+        rectangle grown by ``reach`` [R, 1] m on every side (the release's box test; on its border
+        counts as outside)."""
+        ox, oy = (_take(a[:, :1], rows) for a in self.occ[name][:2])
+        return ((ox - cand["x"]).abs() >= cand["hx"] + reach) | ((oy - cand["y"]).abs() >= cand["hy"] + reach)
+
+    def _lattice(self, purpose: _Purpose, key: int, rows: Rows, attempt: int) -> Tensor:
+        """[R, K] uniform cell centres of the walls' grid along one axis, m: ``i · grid_resolution``
+        for an integer i in [−G/2, G/2) with G = round(grid_size_m / grid_resolution)."""
+        walls = self.scenario.walls
+        cells = round(float(walls.grid_size_m) / float(walls.grid_resolution))
+        u = self._uniform(purpose, key, rows, attempt).to(torch.float64)
+        index = (u * cells).floor().clamp(max=cells - 1) - cells // 2
+        return (index * float(walls.grid_resolution)).to(torch.float32)
 
     def _walls_clear(self, rows: Rows, x: Tensor, y: Tensor, r: Tensor) -> Tensor:
         """[R, K] whether each candidate disc at (``x``, ``y``) [R, K] of radius ``r`` [R] keeps at least
@@ -713,6 +767,7 @@ class _SceneSampler:
         )
         for purpose in purposes:
             self._pregenerate(purpose, moving)
+        same_type = self.scenario.spawn_apart == "same_type"
         for slot in moving:
             need = self.present[:, slot]
             if not bool(need.any()):
@@ -720,8 +775,12 @@ class _SceneSampler:
             r, v, ncols = self.radius[:, slot], self.v_pref[:, slot], self._col(slot)
             propose = functools.partial(self._square_pair if square else self._circle_pair, slot, v)
 
-            def check(rows: Rows, cand: Candidates, r: Tensor = r, ncols: int = ncols) -> Tensor:
+            def check(rows: Rows, cand: Candidates, r: Tensor = r, ncols: int = ncols, slot: int = slot) -> Tensor:
                 r = _take(r, rows)
+                if same_type:
+                    own = self._col(self.first[EntityType(int(self.types[slot]))])
+                    return (self._clear("start", rows, cand["x"], cand["y"], r, 1)
+                            & self._clear("start", rows, cand["x"], cand["y"], r, ncols, first=own))
                 clear = self._clear("start", rows, cand["x"], cand["y"], r, ncols) & self._clear(
                     "goal", rows, cand["gx"], cand["gy"], r, ncols
                 )

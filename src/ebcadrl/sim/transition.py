@@ -16,6 +16,7 @@ from torch import Tensor
 from ebcadrl.sim.entities import EntityType
 from ebcadrl.sim.geometry import min_distance_by_type, swept_rectangle_distance, swept_surface_distance
 from ebcadrl.sim.reward import RewardFunction, RewardOutcome
+from ebcadrl.sim.wall_grid import wall_grid_hit
 
 
 class MoveResult(NamedTuple):
@@ -45,6 +46,7 @@ def score_robot_moves(
     wall_center: Tensor | None = None,
     wall_half_size: Tensor | None = None,
     wall_view: Tensor | None = None,
+    wall_grid: Tensor | None = None,
 ) -> MoveResult:
     """Score ``A`` candidate velocities per env.
 
@@ -55,6 +57,9 @@ def score_robot_moves(
     Walls (optional): rectangles ``wall_center ± wall_half_size`` ``[..., W, 2]`` (m), distances by
     ``swept_rectangle_distance`` counted as type OBSTACLE; ``wall_view`` ``[N]`` or ``[..., N]`` bool
     marks the entity slots that are only the walls' view discs, left out of the distances.
+    ``wall_grid`` ``[..., 2]`` (the grid's size and cell, m; one value for the whole batch) replaces
+    the swept test by the release's grid test at the post-step position (``wall_grid_hit``): distance
+    0 on a hit, +inf otherwise.
     """
     next_robot = robot_position.unsqueeze(-2) + robot_velocity * time_step  # [..., A, 2]
     distance = swept_surface_distance(
@@ -67,7 +72,12 @@ def score_robot_moves(
     if wall_view is not None:
         present = present & ~wall_view
     d_by_type = min_distance_by_type(distance, entity_type.unsqueeze(-2), present.unsqueeze(-2))
-    if wall_center is not None and wall_center.shape[-2] > 0:
+    if wall_center is not None and wall_center.shape[-2] > 0 and wall_grid is not None:
+        size_m, resolution = (float(v) for v in wall_grid.reshape(-1, 2)[0])  # one host read per call
+        hit = wall_grid_hit(next_robot, robot_radius.unsqueeze(-1), wall_center.unsqueeze(-3),
+                            wall_half_size.unsqueeze(-3), size_m=size_m, resolution=resolution)  # [..., A]
+        to_walls = torch.where(hit, 0.0, torch.inf)
+    elif wall_center is not None and wall_center.shape[-2] > 0:
         to_walls = swept_rectangle_distance(
             robot_position.unsqueeze(-2).unsqueeze(-2),  # [..., 1, 1, 2]
             next_robot.unsqueeze(-2),  # [..., A, 1, 2]
@@ -75,6 +85,7 @@ def score_robot_moves(
             wall_half_size.unsqueeze(-3),
             robot_radius.unsqueeze(-1).unsqueeze(-1),  # [..., 1, 1]
         ).amin(-1)  # [..., A]
+    if wall_center is not None and wall_center.shape[-2] > 0:
         o = int(EntityType.OBSTACLE)
         d_by_type = torch.cat(
             [d_by_type[..., :o], torch.minimum(d_by_type[..., o : o + 1], to_walls.unsqueeze(-1)),
@@ -126,8 +137,13 @@ def score_observation_moves(
 
 def observation_walls(obs: TensorDictBase) -> dict[str, Tensor]:
     """``score_robot_moves``' wall keywords from an observation (batch ``[...]``): ``wall_center``,
-    ``wall_half_size`` ``[..., W, 2]`` and ``wall_view`` ``[..., N]``; empty without walls."""
+    ``wall_half_size`` ``[..., W, 2]``, ``wall_view`` ``[..., N]`` and, with the grid test,
+    ``wall_grid`` ``[..., 2]``; empty without walls."""
     if "walls" not in obs.keys():
         return {}
-    return {"wall_center": obs["walls", "center"], "wall_half_size": obs["walls", "half_size"],
-            "wall_view": obs["entities", "wall_view"]}
+    walls = obs["walls"]
+    out = {"wall_center": walls["center"], "wall_half_size": walls["half_size"],
+           "wall_view": obs["entities", "wall_view"]}
+    if "grid" in walls.keys():
+        out["wall_grid"] = walls["grid"]
+    return out
