@@ -46,7 +46,8 @@ def _release(*extra: str):
 ])
 def test_default_world_is_unchanged(walls, scene_digest, env_digest):
     sc = ScenarioConfig(walls=WallConfig(count=walls))
-    scenes = sample_scenes(torch.arange(6), seed=7, entities=EntitiesConfig(), robot=RobotConfig(), scenario=sc)
+    scenes = sample_scenes(torch.arange(6), seed=7, entities=EntitiesConfig(), robot=RobotConfig(),
+                           scenario=sc)
     assert _digest(scenes) == scene_digest
     env = CrowdNavEnv(EnvConfig(num_envs=4, scenario=sc), EntitiesConfig(), RewardConfig(), split="test")
     td, g, rewards = env.reset(), torch.Generator().manual_seed(0), []
@@ -62,7 +63,8 @@ def _scenes(**walls_and_scenario):
     walls = {k: v for k, v in walls_and_scenario.items() if k != "spawn_apart"}
     sc = ScenarioConfig(walls=WallConfig(count=3, **walls),
                         spawn_apart=walls_and_scenario.get("spawn_apart", "all"))
-    return sample_scenes(torch.arange(64), seed=3, entities=EntitiesConfig(), robot=RobotConfig(), scenario=sc)
+    return sample_scenes(torch.arange(64), seed=3, entities=EntitiesConfig(), robot=RobotConfig(),
+                         scenario=sc)
 
 
 def test_lattice_walls_sit_on_the_grid_clear_of_the_robot_by_a_box():
@@ -89,7 +91,8 @@ def test_same_type_spawning_checks_only_the_robot_and_its_own_type():
     moving = types < 3
     d = torch.linalg.vector_norm(p[:, :, None] - p[:, None, :], dim=-1)
     reach = r[:, :, None] + r[:, None, :] + 0.1
-    same = (types[:, None] == types[None, :]) & moving[:, None] & moving[None, :] & ~torch.eye(len(types), dtype=bool)
+    same = ((types[:, None] == types[None, :]) & moving[:, None] & moving[None, :]
+            & ~torch.eye(len(types), dtype=bool))
     assert (d[:, same] >= reach[:, same] - 1e-6).all()
     to_robot = torch.linalg.vector_norm(p - mine["robot_position"][:, None], dim=-1)
     assert (to_robot[:, moving] >= (r + 0.4)[:, moving] - 1e-6).all()

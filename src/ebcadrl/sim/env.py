@@ -111,7 +111,8 @@ def validate_env(cfg: EnvConfig, prefix: str = "env") -> None:
     if cfg.d_max is not None and not (math.isfinite(float(cfg.d_max)) and float(cfg.d_max) > 0):
         raise ValueError(f"{prefix}.d_max must be positive (or null), got {cfg.d_max}")
     if cfg.reward_clock not in REWARD_CLOCKS:
-        raise ValueError(f"{prefix}.reward_clock must be one of {list(REWARD_CLOCKS)}, got {cfg.reward_clock!r}")
+        raise ValueError(f"{prefix}.reward_clock must be one of {list(REWARD_CLOCKS)}, "
+                         f"got {cfg.reward_clock!r}")
     if cfg.scenes is not None:
         load_scene_file(str(cfg.scenes))
 
@@ -377,8 +378,8 @@ class CrowdNavEnv(EnvBase):
         """Simulator state at t = 0 for the given scenes (batch ``[b]``), and its crowd obstacles."""
         robot_cfg = self.cfg.robot
         if self.cfg.scenes is not None:
-            scene = scenes_from_file(self.cfg.scenes, scene_ids.cpu(), entities=self.entities_cfg, robot=robot_cfg,
-                                     scenario=self.cfg.scenario).to(self.device)
+            scene = scenes_from_file(self.cfg.scenes, scene_ids.cpu(), entities=self.entities_cfg,
+                                     robot=robot_cfg, scenario=self.cfg.scenario).to(self.device)
         else:
             scene = sample_scenes(
                 scene_ids,

@@ -15,7 +15,6 @@ import torch
 
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, TYPE_NAMES
 
-
 REWARD_CLOCKS = ("end", "start")
 
 

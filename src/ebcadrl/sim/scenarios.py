@@ -219,7 +219,8 @@ def validate_scenario(scenario: ScenarioConfig, entities: EntitiesConfig, robot:
     if int(scenario.max_attempts) < 1:
         raise ValueError(f"scenario.max_attempts must be at least 1, got {scenario.max_attempts}")
     if scenario.spawn_apart not in SPAWN_APART:
-        raise ValueError(f"scenario.spawn_apart must be one of {list(SPAWN_APART)}, got {scenario.spawn_apart!r}")
+        raise ValueError(f"scenario.spawn_apart must be one of {list(SPAWN_APART)}, "
+                         f"got {scenario.spawn_apart!r}")
     _validate_walls(scenario.walls, width)
 
     r_robot = float(robot.radius)
@@ -274,7 +275,8 @@ def _validate_walls(walls: WallConfig, width: float) -> None:
         raise ValueError(f"scenario.walls.view_offsets must be finite, got {list(walls.view_offsets)}")
     for key, allowed in (("placement", WALL_PLACEMENTS), ("robot_collision", WALL_COLLISIONS)):
         if getattr(walls, key) not in allowed:
-            raise ValueError(f"scenario.walls.{key} must be one of {list(allowed)}, got {getattr(walls, key)!r}")
+            raise ValueError(f"scenario.walls.{key} must be one of {list(allowed)}, "
+                             f"got {getattr(walls, key)!r}")
     for key in ("grid_size_m", "grid_resolution"):
         value = float(getattr(walls, key))
         if not (math.isfinite(value) and value > 0):
@@ -775,7 +777,8 @@ class _SceneSampler:
             r, v, ncols = self.radius[:, slot], self.v_pref[:, slot], self._col(slot)
             propose = functools.partial(self._square_pair if square else self._circle_pair, slot, v)
 
-            def check(rows: Rows, cand: Candidates, r: Tensor = r, ncols: int = ncols, slot: int = slot) -> Tensor:
+            def check(rows: Rows, cand: Candidates, r: Tensor = r, ncols: int = ncols,
+                      slot: int = slot) -> Tensor:
                 r = _take(r, rows)
                 if same_type:
                     own = self._col(self.first[EntityType(int(self.types[slot]))])

@@ -99,7 +99,8 @@ def load_scene_file(path: str) -> tuple[dict, ...]:
                 ww = f"{where}.walls[{j}]"
                 size = _pair(w["size_m"], path, f"{ww}.size_m")
                 if min(size) <= 0:
-                    raise _error(path, f"{ww}.size_m", f"a wall needs a positive width and height, got {list(size)}")
+                    raise _error(path, f"{ww}.size_m",
+                                 f"a wall needs a positive width and height, got {list(size)}")
                 parsed_walls.append({"center": _pair(w["center_m"], path, f"{ww}.center_m"), "size": size})
         except (KeyError, TypeError) as err:
             raise _error(path, where, f"missing or malformed entry {err}") from None
