@@ -52,6 +52,14 @@ def _positive(value, path: str, where: str) -> float:
     return v
 
 
+def _agent(entry: dict, path: str, where: str) -> dict:
+    """An agent's ``start``, ``goal`` (m), ``radius`` (m) and ``v_pref`` (m/s) from a scene-file entry."""
+    return {"start": _pair(entry["start"], path, f"{where}.start"),
+            "goal": _pair(entry["goal"], path, f"{where}.goal"),
+            "radius": _positive(entry["radius"], path, f"{where}.radius"),
+            "v_pref": _positive(entry["v_pref"], path, f"{where}.v_pref")}
+
+
 @lru_cache(maxsize=8)
 def load_scene_file(path: str) -> tuple[dict, ...]:
     """The scenes of the JSON file ``path``, parsed and checked (numbers as Python floats, m and m/s):
@@ -76,24 +84,13 @@ def load_scene_file(path: str) -> tuple[dict, ...]:
         if not isinstance(humans, list) or not isinstance(walls, list):
             raise _error(path, where, "'humans' and 'walls' must be lists")
         try:
-            parsed_robot = {
-                "start": _pair(robot["start"], path, f"{where}.robot.start"),
-                "goal": _pair(robot["goal"], path, f"{where}.robot.goal"),
-                "radius": _positive(robot["radius"], path, f"{where}.robot.radius"),
-                "v_pref": _positive(robot["v_pref"], path, f"{where}.robot.v_pref"),
-            }
+            parsed_robot = _agent(robot, path, f"{where}.robot")
             parsed_humans = []
             for j, h in enumerate(humans):
                 hw = f"{where}.humans[{j}]"
                 if h["type"] not in [TYPE_NAMES[t] for t in MOVING_TYPES]:
                     raise _error(path, f"{hw}.type", f"expected adult, bicycle or child, got {h['type']!r}")
-                parsed_humans.append({
-                    "type": h["type"],
-                    "radius": _positive(h["radius"], path, f"{hw}.radius"),
-                    "v_pref": _positive(h["v_pref"], path, f"{hw}.v_pref"),
-                    "start": _pair(h["start"], path, f"{hw}.start"),
-                    "goal": _pair(h["goal"], path, f"{hw}.goal"),
-                })
+                parsed_humans.append({"type": h["type"], **_agent(h, path, hw)})
             parsed_walls = []
             for j, w in enumerate(walls):
                 ww = f"{where}.walls[{j}]"
