@@ -12,6 +12,7 @@ import torch
 import yaml
 from omegaconf import OmegaConf
 
+import ebcadrl.evaluate as evaluate_module
 from ebcadrl.config import Config, to_objects
 from ebcadrl.evaluate import (
     EvaluateConfig,
@@ -267,6 +268,26 @@ def test_log_true_writes_to_the_runs_logger(tmp_path):
 
 def test_a_bad_argument_is_refused_in_one_line_naming_it():
     assert refusal("policy=orca", "episodes=0") == "ebcadrl.evaluate: episodes=0: must be >= 1"
+
+
+def test_an_unusable_out_is_refused_before_playing_and_a_failed_write_loses_no_result(
+        tmp_path, capsys, monkeypatch):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert refusal("policy=orca", "episodes=2", f"out={a_file / 'x'}") == (
+        f"ebcadrl.evaluate: out={a_file / 'x'}: {a_file} is a file, not a folder; choose another folder "
+        "with out=<folder>")
+    assert "— test, 2 episodes" not in capsys.readouterr().out  # refused before anything was played
+
+    def disk_full(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(tmp_path / "out" / "episodes.csv"))
+
+    monkeypatch.setattr(evaluate_module, "write_results", disk_full)
+    message = refusal("policy=orca", "episodes=2", "progress=false", f"out={tmp_path / 'out'}")
+    assert message.startswith("ebcadrl.evaluate: could not write the results (No space left on device: ")
+    printed = capsys.readouterr().out
+    assert "orca [ORCA robot] — test, 2 episodes:" in printed.splitlines()[0]  # the header first
+    assert "  SR " in printed and "env steps/s" in printed  # the results, printed before the write
 
 
 @pytest.mark.parametrize(("options", "message"), [

@@ -59,6 +59,7 @@ from ebcadrl.runtime import configure_torch, cpu_model, resolve_device
 from ebcadrl.training.builders import discount_of, make_env, resolve_precisions
 from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger, read_run_id
+from ebcadrl.training.output_location import output_location_problem
 from ebcadrl.training.policy_sources import (
     Policy,
     PolicySource,
@@ -68,6 +69,7 @@ from ebcadrl.training.policy_sources import (
     resolve_source,
     source_options,
 )
+from ebcadrl.training.run_summary import scene_line
 from ebcadrl.training.sweeps import run_job
 from ebcadrl.training.wandb_run import TABLE_SUFFIX, log_csv_table, run_identity
 from ebcadrl.wandb_offline import read_offline_run
@@ -241,6 +243,8 @@ def evaluate(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Seque
     for key in ("episodes", "batch"):
         if dcfg[key] is not None and dcfg[key] < 1:
             raise ValueError(f"{key}={dcfg[key]}: must be >= 1")
+    if dcfg.out is not None and (problem := output_location_problem(dcfg.out, create=False)) is not None:
+        raise ValueError(f"out={dcfg.out}: {problem}; choose another folder with out=<folder>")
     overrides = config_overrides(task_overrides, EvaluateConfig)
     source = resolve_source(source_options(dcfg, choices), overrides)
     cfg = source.cfg
@@ -249,20 +253,28 @@ def evaluate(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Seque
     device = resolve_device(dcfg.device or cfg.trainer.device)
     configure_torch(cfg.trainer.threads, cfg.seed)
     precisions = resolve_precisions(cfg, device)
+    title = f"{source.name} [{source.describe()}] — {split}, {episodes} episodes"
+    print(f"{title}: {scene_line(cfg)}; batch {batch}, {device}, {cfg.trainer.threads} thread"
+          f"{'s' if cfg.trainer.threads > 1 else ''}, {cfg.policy.precision}", flush=True)
     result = evaluate_source(source, split=split, episodes=episodes, batch=batch, device=device,
                              progress=dcfg.progress)
-    out_dir = output_dir(source, split, overrides, dcfg.out, episodes, dcfg.checkpoint)
+    s = result.summary
+    # the results are printed before anything is written, so that a failed write loses none of them
+    print(format_summary(s, title))
+    print(f"  wall {s['wall_s']:.1f} s, {int(s['env_steps'])} env steps, "
+          f"{s['env_steps_per_s']:.0f} env steps/s (batch {batch}, {device}"
+          f"{f'; value network {result.acting}' if result.acting else ''})", flush=True)
     info = {"source": source.kind, "name": source.name, "method": cfg.method, "weights": source.weights,
             "run": source.run_dir, "training_episode": source.episode, "split": split, "episodes": episodes,
             "batch": batch, "device": str(device), "cpu": cpu_model(),
             "precision": precisions["policy.precision"], "acting": result.acting,
             "overrides": list(overrides)}
-    write_results(result, out_dir, info)
-    s = result.summary
-    print(format_summary(s, f"{source.name} [{source.describe()}] — {split}, {episodes} episodes"))
-    print(f"  wall {s['wall_s']:.1f} s, {int(s['env_steps'])} env steps, "
-          f"{s['env_steps_per_s']:.0f} env steps/s (batch {batch}, {device}"
-          f"{f'; value network {result.acting}' if result.acting else ''})")
+    try:
+        out_dir = output_dir(source, split, overrides, dcfg.out, episodes, dcfg.checkpoint)
+        write_results(result, out_dir, info)
+    except OSError as err:
+        raise ValueError(f"could not write the results ({err.strerror}: {err.filename}); they are printed "
+                         "above") from None
     print(f"  wrote {out_dir}/episodes.csv, metrics.json")
     if dcfg.log:
         log_results(source, result, source.run_dir or out_dir.parent.parent)

@@ -16,21 +16,22 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 
-def output_location_problem(folder: str | Path) -> str | None:
-    """Why ``folder`` cannot hold a run's files, or ``None`` when it can. Creates ``folder`` (and its
-    parents) when missing, as Hydra would right after."""
+def output_location_problem(folder: str | Path, create: bool = True) -> str | None:
+    """Why ``folder`` cannot hold a run's files, or ``None`` when it can. ``create``: make ``folder``
+    (and its parents) when missing, as Hydra would right after; else only check that its first existing
+    parent is a writable folder."""
     path = Path(folder)
-    for existing in (path, *path.parents):
-        if existing.exists() and not existing.is_dir():
-            return f"{existing} is a file, not a folder"
-        if existing.exists():
-            break
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        return f"cannot create it ({err.strerror}: {err.filename})"
-    if not os.access(path, os.W_OK | os.X_OK):
-        return f"{path} is not writable"
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        return f"{existing} is a file, not a folder"
+    if create:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            return f"cannot create it ({err.strerror}: {err.filename})"
+        existing = path
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"{existing} is not writable"
     return None
 
 

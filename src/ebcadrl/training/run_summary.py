@@ -24,16 +24,22 @@ def _presets(choices: Mapping[str, Any]) -> str:
     return ", ".join(picked) or "none"
 
 
+def scene_line(cfg: Config) -> str:
+    """The scene in one line: the scenario, its size, the crowd per type, walls, step and time limit."""
+    env = cfg.env
+    crowd = ", ".join(f"{_count(getattr(cfg.entities, name).count)} {name}" for name in TYPE_NAMES)
+    walls = env.scenario.walls.count
+    return (f"{env.scenario.kind} {env.scenario.square_width:g} m, {crowd}"
+            f"{f', {walls} walls' if walls else ''}; {env.time_step:g} s steps, {env.time_limit:g} s limit")
+
+
 def run_header(cfg: Config, run_dir: Path, *, device: str,
                choices: Mapping[str, Any] | None = None) -> list[str]:
     """The lines a run starts with, from its config once ``auto`` precisions are resolved
     (``builders.resolve_precisions``). ``device``: the resolved device; ``choices``: Hydra's
     config-group choices."""
     env, a, t = cfg.env, cfg.algo, cfg.trainer
-    crowd = ", ".join(f"{_count(getattr(cfg.entities, name).count)} {name}" for name in TYPE_NAMES)
-    walls = env.scenario.walls.count
-    scene = (f"{env.scenario.kind} {env.scenario.square_width:g} m, {crowd}"
-             f"{f', {walls} walls' if walls else ''}; {env.time_step:g} s steps, {env.time_limit:g} s limit")
+    scene = scene_line(cfg)
     rl = (f"RL {a.episodes} episodes × {a.updates_per_episode} updates of {a.batch_size} on {env.num_envs} "
           f"envs, ε {a.eps_start:g} → {a.eps_end:g} over {a.eps_decay_episodes}")
     evaluation = (f"validation every {t.val_every_episodes} episodes on {t.val_episodes} scenes, test on "
