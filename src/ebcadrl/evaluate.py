@@ -57,7 +57,7 @@ from ebcadrl.metrics import EpisodeRecord, write_episodes_csv
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.runtime import configure_torch, cpu_model, resolve_device
 from ebcadrl.training.builders import discount_of, make_env, resolve_precisions
-from ebcadrl.training.evaluation import evaluate_policy
+from ebcadrl.training.episodes import evaluate_policy
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger, read_run_id
 from ebcadrl.training.output_location import output_location_problem
 from ebcadrl.training.policy_sources import (

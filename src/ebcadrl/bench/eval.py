@@ -12,7 +12,7 @@ from ebcadrl.bench.timing import progress, record, sync
 from ebcadrl.config import Config
 from ebcadrl.models.compiled import FrozenValueNetwork
 from ebcadrl.training.builders import discount_of, make_env, make_lookahead, make_value_network
-from ebcadrl.training.evaluation import evaluate_policy
+from ebcadrl.training.episodes import evaluate_policy
 
 
 def bench_eval(num_envs: int, opts: BenchOptions, compiled: bool = False) -> dict:

@@ -44,7 +44,7 @@ from ebcadrl.training.checkpoint import (
     write_error,
     write_text_atomic,
 )
-from ebcadrl.training.evaluation import evaluate_policy
+from ebcadrl.training.episodes import evaluate_policy
 from ebcadrl.training.faults import fault_point
 from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
 from ebcadrl.training.inductor_passes import UnfuseAddmm
