@@ -74,7 +74,7 @@ def test_episode_from_any_row_of_a_batched_rollout():
 def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "render"
-    run_program(main, f"run={tiny_run}", "seed=3", "t=1.0", f"out={out}", *SHORTER)
+    run_program(main, f"run={tiny_run}", "seed=3", "snapshot_time=1.0", f"out={out}", *SHORTER)
     assert [p.name for p in tmp_path.iterdir()] == ["render"]  # no outputs/<date> or .hydra of Hydra's
     png, gif, mp4 = sorted(out.iterdir(), key=lambda p: ("png", "gif", "mp4").index(p.suffix[1:]))
     source = resolve_source({"run": str(tiny_run)}, SHORTER)
@@ -97,8 +97,8 @@ def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path, monkeypatch):
 
 
 def test_a_multirun_renders_each_scene_in_one_format(tmp_path):
-    run_program(main, "-m", "policy=orca", "format=png", "seed=0,1", "t=0", f"out={tmp_path / 'png'}",
-                f"hydra.sweep.dir={tmp_path / 'sweep'}", *TINY_OVERRIDES, *SHORT)
+    run_program(main, "-m", "policy=orca", "format=png", "seed=0,1", "snapshot_time=0",
+                f"out={tmp_path / 'png'}", f"hydra.sweep.dir={tmp_path / 'sweep'}", *TINY_OVERRIDES, *SHORT)
     assert sorted(p.name for p in (tmp_path / "png").iterdir()) == ["test_scene0_t0.00.png",
                                                                       "test_scene1_t0.00.png"]
     assert [p.name for p in (tmp_path / "sweep").iterdir()] == ["multirun.yaml"]  # no job dirs
@@ -110,7 +110,7 @@ def test_a_multirun_renders_each_scene_in_one_format(tmp_path):
     *[("seed", seed, f"seed={seed}: must be below 4294967296 (scene ids are counted modulo 2**32")
       for seed in (2**32, 2**63, 10**20)],  # aliased, or an int64 overflow traceback before
     ("fps", 0.0, "fps=0.0: must be >= 0.001"),
-    ("t", -1.0, "t=-1.0: must be >= 0.0"),
+    ("snapshot_time", -1.0, "snapshot_time=-1.0: must be >= 0.0"),
 ])
 def test_bad_arguments_name_the_argument(key, value, message):
     dcfg = OmegaConf.structured(RenderConfig)
@@ -129,9 +129,9 @@ def test_a_refused_argument_ends_the_command_with_one_line(tmp_path, monkeypatch
 
 
 def test_cfg_job_names_the_render_keys(capsys):
-    run_program(main, "--cfg", "job", "policy=orca", "seed=7", "format=png", "t=2")
+    run_program(main, "--cfg", "job", "policy=orca", "seed=7", "format=png", "snapshot_time=2")
     keys = yaml.safe_load(capsys.readouterr().out)
-    assert (keys["seed"], keys["format"], keys["t"], keys["fps"]) == (7, "png", 2.0, None)
+    assert (keys["seed"], keys["format"], keys["snapshot_time"], keys["fps"]) == (7, "png", 2.0, None)
     with pytest.raises(SystemExit):
         run_program(main, "policy=orca", "episodes=3")  # an evaluate key, not a render key
     assert capsys.readouterr().err.splitlines()[0] == "Could not override 'episodes'."

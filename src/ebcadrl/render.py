@@ -4,7 +4,7 @@ A Hydra app (``conf/render.yaml``) as ``ebcadrl.evaluate`` is, with its policy s
 with optional ``checkpoint=best|last|<path>``, ``checkpoint=<path> +experiment=<preset>``,
 ``release=<path>`` or ``policy=orca``) and its own keys (``RenderConfig``): ``seed=<scene id>`` (scene
 ``k`` of the split, default 0; here not the training seed); ``split=val|test|train`` (default test);
-``t=<seconds>`` (snapshot time, default 10 s or the episode's end if sooner); ``format=png|gif|mp4|all``
+``snapshot_time=<seconds>`` (default 10 s or the episode's end if sooner); ``format=png|gif|mp4|all``
 (default all); ``fps=<frames/s>`` (default real time, 1/Δt); ``out=<dir>`` (default ``<run>/render``,
 else ``outputs/render/<name>``); ``device=``. Other overrides configure the played policy's config
 (``entities.child.count=[3,3]``); ``--help``, ``--cfg job`` and ``-m`` (``-m seed=0,1,2``) work.
@@ -50,7 +50,7 @@ class RenderConfig(SourceConfig):
     """``ebcadrl.render``'s keys over the training config (the module docstring); ``seed``, the
     training config's key, names the scene."""
 
-    t: float | None = None  # s, the snapshot's time; default min(DEFAULT_SNAPSHOT_T, the episode's end)
+    snapshot_time: float | None = None  # s; default min(DEFAULT_SNAPSHOT_T, the episode's end)
     format: str = "all"  # png | gif | mp4 | all
     fps: float | None = None  # frames/s of the GIF and MP4; default real time, 1 / env.time_step
 
@@ -71,8 +71,8 @@ def check_options(dcfg: DictConfig) -> None:
                          "2**32: scene k + 2**32 would be scene k)")
     if dcfg.fps is not None and not dcfg.fps >= MIN_FPS:
         raise ValueError(f"fps={dcfg.fps}: must be >= {MIN_FPS}")
-    if dcfg.t is not None and not dcfg.t >= 0:
-        raise ValueError(f"t={dcfg.t}: must be >= 0.0")
+    if dcfg.snapshot_time is not None and not dcfg.snapshot_time >= 0:
+        raise ValueError(f"snapshot_time={dcfg.snapshot_time}: must be >= 0.0")
 
 
 def render(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Sequence[str]) -> list[Path]:
@@ -90,7 +90,9 @@ def render(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Sequenc
     env = make_env(cfg, split=split, num_envs=1, device=device, action_mode=source.action_mode)
     episode = record_episode(env, source.make_policy(env), scene)
     fps = dcfg.fps if dcfg.fps is not None else 1.0 / cfg.env.time_step
-    t = dcfg.t if dcfg.t is not None else min(DEFAULT_SNAPSHOT_T, float(episode.time[-1]))
+    t = dcfg.snapshot_time
+    if t is None:
+        t = min(DEFAULT_SNAPSHOT_T, float(episode.time[-1]))
     if dcfg.out:
         out = Path(dcfg.out)
     elif source.run_dir is not None:

@@ -14,7 +14,7 @@ hydra:
       The policy, exactly one of: run=<run dir> (checkpoint=best|last|<path> picks another of its
       checkpoints), checkpoint=<path> (with +experiment=<preset>), release=<the authors' state_dict>,
       policy=orca (the ORCA robot).
-      The rendering: seed (the scene id, default 0), split=train|val|test, t (the snapshot's time, s),
+      The rendering: seed (the scene id, default 0), split=train|val|test, snapshot_time (s),
       format=png|gif|mp4|all, fps (default real time), out (default <run dir>/render, else
       outputs/render/<name>), name, device.
       Every other key configures the played policy's config: entities.child.count=[3,3],
