@@ -281,3 +281,17 @@ def test_an_output_folder_that_cannot_be_made_is_refused_naming_the_key(tmp_path
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines()[-1].startswith(f"ebcadrl: hydra.run.dir={a_file}: ")
     assert a_file.read_text() == "not a folder"
+
+
+def test_a_record_cut_short_by_a_kill_is_completed_by_the_next_launch(tmp_path):
+    """A launch killed between the files of ``.hydra/`` left it without ``overrides.yaml``: the next
+    launch writes the missing file and keeps those of the first launch."""
+    dcfg = compose_dcfg(*TINY)
+    first = OmegaConf.create({"hydra": {"overrides": {"task": ["seed=0"]}}})
+    record_run(dcfg, tmp_path, first)
+    (tmp_path / ".hydra" / "overrides.yaml").unlink()
+    hydra_record = (tmp_path / ".hydra" / "hydra.yaml").read_text()
+    second = OmegaConf.create({"hydra": {"overrides": {"task": ["seed=0", "resume=true"]}}})
+    record_run(dcfg, tmp_path, second)
+    assert OmegaConf.load(tmp_path / ".hydra" / "overrides.yaml") == ["seed=0", "resume=true"]
+    assert (tmp_path / ".hydra" / "hydra.yaml").read_text() == hydra_record

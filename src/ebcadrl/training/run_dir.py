@@ -174,8 +174,9 @@ def prepare_run_dir(requested: DictConfig, run_dir: Path) -> None:
 
 def record_run(requested: DictConfig, run_dir: Path, hydra_cfg: DictConfig | None) -> None:
     """Write the run's ``config.yaml`` (resolved, switches false; rewritten only when a resume changed a
-    ``RESUME_MUTABLE`` or growing key) and, on a run's first launch (no ``.hydra/`` yet), Hydra's
-    record ``.hydra/`` of that launch (``hydra_cfg``: ``HydraConfig.instance().cfg``; None outside Hydra)."""
+    ``RESUME_MUTABLE`` or growing key) and Hydra's record ``.hydra/`` of the run's first launch
+    (``hydra_cfg``: ``HydraConfig.instance().cfg``; None outside Hydra): each of its files that is not
+    there yet, so that a launch killed while writing it leaves the next one to complete it."""
     resolved = OmegaConf.create(OmegaConf.to_container(requested, resolve=True))
     for key in SWITCHES:
         resolved[key] = False
@@ -184,7 +185,10 @@ def record_run(requested: DictConfig, run_dir: Path, hydra_cfg: DictConfig | Non
     if not path.is_file() or path.read_text() != text:
         write_text_atomic(text, path)
     record = run_dir / ".hydra"
-    if hydra_cfg is not None and not record.is_dir():
-        write_text_atomic(OmegaConf.to_yaml(requested), record / "config.yaml")
-        write_text_atomic(OmegaConf.to_yaml(hydra_cfg), record / "hydra.yaml")
-        write_text_atomic(OmegaConf.to_yaml(hydra_cfg.hydra.overrides.task), record / "overrides.yaml")
+    if hydra_cfg is None:
+        return
+    files = {"config.yaml": requested, "hydra.yaml": hydra_cfg,
+             "overrides.yaml": hydra_cfg.hydra.overrides.task}
+    for name, node in files.items():  # each one missing: a launch killed while writing the record
+        if not (record / name).is_file():
+            write_text_atomic(OmegaConf.to_yaml(node), record / name)
