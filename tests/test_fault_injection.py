@@ -133,11 +133,22 @@ def test_killed_at_many_points_resumes_exactly(tmp_path, workers):
     extra = (f"trainer.num_workers={workers}",)
     full = tmp_path / "full"
     points = uninterrupted(full, *extra)
+    # Each kill is the first pass of its point in the resumed process, and the points go in the order
+    # of their first pass in a whole run: a resumed process restarts at its last checkpoint, which
+    # lies before the previous kill, so every point of the chain is still ahead of it (a point that
+    # only passes before a later checkpoint, e.g. imitation's, would never come again).
+    kinds = list(dict.fromkeys(p for p in points if p != "rl:batch"))
+    kills = [f"{kind}#1" for kind in kinds]
     rng = random.Random(21)
-    kinds = sorted({p for p in points if p != "rl:batch"})
-    kills = [f"{kind}#{rng.randint(1, 2)}" for kind in kinds]
-    kills += [f"rl:batch#{rng.randint(1, 60)}" for _ in range(6)]
-    rng.shuffle(kills)
+    # random collector batches, each in a resumed process of the RL phase: after the first point that
+    # follows RL's first batch, before the first that follows its last (the test's)
+    batches = [i for i, p in enumerate(points) if p == "rl:batch"]
+    first_rl = next(i for i, kind in enumerate(kinds) if points.index(kind) > batches[0])
+    after_rl = next((i for i, kind in enumerate(kinds) if points.index(kind) > batches[-1]), len(kinds))
+    for _ in range(6):
+        position = rng.randint(first_rl, after_rl)
+        kills.insert(position, f"rl:batch#{rng.randint(1, 3)}")
+        after_rl += 1
     resumed = tmp_path / "resumed"
-    assert kill_and_resume(resumed, kills, *extra) >= len(kills) // 2
+    assert kill_and_resume(resumed, kills, *extra) == len(kills)
     assert_same_run(full, resumed)
