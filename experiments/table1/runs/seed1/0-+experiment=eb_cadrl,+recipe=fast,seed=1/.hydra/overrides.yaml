@@ -1,0 +1,6 @@
+- seed=1
+- +experiment=eb_cadrl
+- +recipe=fast
+- logger=csv
+- trainer.progress=False
+- resume=True
