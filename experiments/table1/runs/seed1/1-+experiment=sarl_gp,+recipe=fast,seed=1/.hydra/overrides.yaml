@@ -1,0 +1,6 @@
+- seed=1
+- +experiment=sarl_gp
+- +recipe=fast
+- logger=csv
+- trainer.progress=False
+- resume=True
