@@ -28,7 +28,8 @@ def test_episodes_come_out_whole_in_time_order_and_survive_a_checkpoint():
             restored = PendingEpisodes(num_rows=3, max_steps=10)
             restored.load_state_dict(pending.state_dict())
             pending = restored
-        out = pending.add(step(t, done))
+        row = step(t, done)
+        out = pending.add(row, row["next", "done"])
         ended = []
         for b in range(3):
             expected[b].append(t + b / 10)

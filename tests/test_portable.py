@@ -39,13 +39,13 @@ def test_packed_checkpoint_is_small_and_expands_back():
     tensors = {"features": features, "present": torch.ones(m, n, dtype=torch.bool),
                "value_target": torch.randn(m, 1)}
     state = {"value_network": {"w": torch.randn(3)}, "replay": {"_storage": {"_storage": tensors, "_len": m}}}
-    packed = pack_checkpoint(state)
+    packed = pack_checkpoint(state, "features")
     assert "features" in state["replay"]["_storage"]["_storage"]  # the original is untouched
     size = lambda d: sum(t.numel() * t.element_size() for t in d.values())  # noqa: E731
     stored = packed["replay"]["_storage"]["_storage"]
     full = features.numel() * 4
     assert size(stored["features.packed"]) < full / 5.5  # 309 bytes a joint state against 1836
-    back = unpack_checkpoint(packed)
+    back = unpack_checkpoint(packed, "features")
     expanded = back["replay"]["_storage"]["_storage"]["features"]
     torch.testing.assert_close(expanded, features, rtol=2e-3, atol=2e-3)
-    assert unpack_checkpoint(state) is state
+    assert unpack_checkpoint(state, "features") is state

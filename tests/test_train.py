@@ -468,6 +468,35 @@ def test_replay_holds_only_what_the_loss_reads(labels, tmp_path):
     assert any(isinstance(k, tuple) and k[0] == "next" for k in stored) == (labels == "sample")
 
 
+@pytest.mark.parametrize("labels", ["sample", "lambda"])
+def test_renamed_loss_keys_flow_through_imitation_and_rl(labels, tmp_path):
+    """``loss.set_keys`` renames reach every transition training lays out: demonstrations, RL
+    transitions, their labels, the episodes in flight, the replay buffer and the portable checkpoint use
+    the new names, and imitation and the RL updates train on them."""
+    from ebcadrl.training.builders import build_trainer
+
+    extra = (("algo.labels=sample",) if labels == "sample"
+             else ("algo.lmbda=0.8", "trainer.portable_checkpoint=true"))
+    trainer = build_trainer(compose_cfg("+experiment=smoke", "algo.episodes=4", *extra), tmp_path)
+    trainer.loss.set_keys(features=("obs", "rows"), present=("obs", "mask"), value="v", reward="r",
+                          terminated="term", truncated="trunc", done="end", value_target="y")
+    weights = lambda: [p.detach().clone() for p in trainer.value_network.parameters()]  # noqa: E731
+    start = weights()
+    trainer.imitation()
+    imitated = weights()
+    assert any(not torch.equal(a, b) for a, b in zip(start, imitated, strict=True))
+    trainer.reinforcement()
+    assert trainer.counters.updates > 0
+    assert any(not torch.equal(a, b) for a, b in zip(imitated, weights(), strict=True))
+    stored = set(trainer.replay.storage[: len(trainer.replay)].keys(include_nested=True, leaves_only=True))
+    assert stored - {"index"} == set(trainer.loss.in_keys) and ("obs", "rows") in stored
+    assert ("y" in stored) == (labels == "lambda") and not {"features", "value_target"} & stored
+    if labels == "lambda":  # the portable checkpoint packs the renamed features, and loads back
+        portable = torch.load(trainer.portable_path, weights_only=True)
+        assert "obs.rows.packed" in portable["replay"]["_storage"]["_storage"]  # TorchRL's flat keys
+        trainer.load(trainer.portable_path)
+
+
 def test_training_acts_through_the_compiled_live_network(tmp_path):
     """``policy.compile=true`` in training: the lookahead acts and validates through a compiled network
     that wraps the trained one, so after RL updates it still scores candidates as the eager network

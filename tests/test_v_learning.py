@@ -11,11 +11,15 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.objectives import HardUpdate
+from torchrl.objectives import HardUpdate, ValueEstimators
+from torchrl.objectives.value.functional import vec_td_lambda_return_estimate
 
+from ebcadrl.models.sarl import SARL
+from ebcadrl.objectives.td_labels import TD0Labels, TDLambdaLabels
 from ebcadrl.objectives.v_learning import (
     VLearningLoss,
     discounted_returns,
+    make_transitions,
     monte_carlo_returns,
     step_discount,
     target_updater,
@@ -56,26 +60,21 @@ def scalar_state(x: list[float], present: list[bool]) -> tuple[torch.Tensor, tor
     return features, mask
 
 
-def transitions(x, x_next, reward, terminated, truncated=None, present_next=None) -> TensorDict:
+DEFAULT_KEYS = VLearningLoss.default_keys()
+
+
+def transitions(x, x_next, reward, terminated, truncated=None, present_next=None, keys=DEFAULT_KEYS):
     b = len(x)
-    features, present = scalar_state(x, [True] * b)
-    next_features, next_present = scalar_state(x_next, present_next or [True] * b)
     terminated = torch.tensor(terminated).unsqueeze(-1)
     truncated = torch.tensor(truncated or [False] * b).unsqueeze(-1)
-    return TensorDict(
-        {
-            "features": features,
-            "present": present,
-            "next": {
-                "features": next_features,
-                "present": next_present,
-                "reward": torch.tensor(reward).unsqueeze(-1),
-                "terminated": terminated,
-                "truncated": truncated,
-                "done": terminated | truncated,
-            },
-        },
-        batch_size=[b],
+    return make_transitions(
+        keys,
+        scalar_state(x, [True] * b),
+        scalar_state(x_next, present_next or [True] * b),
+        reward=torch.tensor(reward).unsqueeze(-1),
+        terminated=terminated,
+        truncated=truncated,
+        done=terminated | truncated,
     )
 
 
@@ -100,7 +99,7 @@ def test_td_targets_terminated_vs_truncated_exact(timeouts):
         terminated=[False, False, True, True],
         truncated=[False, True, False, True],  # the last one: terminated on the time limit's step
     )
-    y = loss.td_targets(td)
+    y = loss.value_targets(td)
     assert y.shape == (4, 1)
     # a timeout (row 1) is labelled by its reward alone unless timeouts bootstrap
     timeout_label = -0.25 + gamma_bar * 2.0 if timeouts == "bootstrap" else -0.25
@@ -108,7 +107,7 @@ def test_td_targets_terminated_vs_truncated_exact(timeouts):
     torch.testing.assert_close(y, expected, rtol=0, atol=1e-6)
     assert not y.requires_grad
     # any leading batch shape: [2, 2] transitions → [2, 2, 1] labels
-    y2 = loss.td_targets(td.reshape(2, 2))
+    y2 = loss.value_targets(td.reshape(2, 2))
     torch.testing.assert_close(y2, expected.reshape(2, 2, 1), rtol=0, atol=1e-6)
 
 
@@ -125,7 +124,7 @@ def test_terminal_next_state_with_no_entities():
     target_updater(loss, every=10)
     td = transitions([0.0, 0.0], [1.0, 1.0], [0.0, 2.0], [False, True], present_next=[False, False])
     # nothing present: V̂(s') = bias = 4; bootstraps unless terminated
-    torch.testing.assert_close(loss.td_targets(td), torch.tensor([[2.0], [2.0]]))
+    torch.testing.assert_close(loss.value_targets(td), torch.tensor([[2.0], [2.0]]))
 
 
 def test_loss_values_store_mode_exact():
@@ -192,25 +191,16 @@ def test_set_keys_remapping():
         reward="rew",
         terminated="term",
         truncated="trunc",
+        value="v",
         value_target="y",
         priority="prio",
     )
     assert ("next", "obs", "rows") in loss.in_keys and ("next", "rew") in loss.in_keys
     assert ("next", "trunc") in loss.in_keys
     assert ("next", "features") not in loss.in_keys
-    src = transitions([1.0, 1.0], [2.0, 4.0], [1.0, 3.0], [False, True])
-    td = TensorDict(
-        {
-            "obs": {"rows": src["features"], "mask": src["present"]},
-            "next": {
-                "obs": {"rows": src["next", "features"], "mask": src["next", "present"]},
-                "rew": src["next", "reward"],
-                "term": src["next", "terminated"],
-                "trunc": src["next", "truncated"],
-            },
-        },
-        batch_size=[2],
-    )
+    td = transitions([1.0, 1.0], [2.0, 4.0], [1.0, 3.0], [False, True], keys=loss.tensor_keys)
+    assert {("obs", "rows"), ("obs", "mask"), ("next", "obs", "rows"), ("next", "rew"), ("next", "term"),
+            ("next", "trunc")} <= set(td.keys(include_nested=True, leaves_only=True))
     out = loss(td)
     torch.testing.assert_close(td["y"], torch.tensor([[2.0], [3.0]]))
     assert "value_target" not in td.keys() and "td_error" not in td.keys()
@@ -277,7 +267,7 @@ def test_torchrl_hard_update_interval_is_k_plus_one_calls():
         with torch.no_grad():
             net.head.bias.add_(1.0)
         updater.step()
-        copied.append(torch.equal(loss.target_value_network_params["head", "bias"], net.head.bias))
+        copied.append(torch.equal(loss.target_value_network_params["module", "head", "bias"], net.head.bias))
     assert copied == [False, False, False, True, False, False, False, True]
 
 
@@ -311,23 +301,15 @@ def chain_episodes(n: int, gen: torch.Generator) -> TensorDict:
             if t + 1 == limit:
                 break
     s = torch.tensor(s)
-    terminated = torch.tensor(term)
-    features, present = chain_states(s, torch.zeros_like(terminated))
-    next_features, next_present = chain_states(s + 1, terminated)
-    return TensorDict(
-        {
-            "features": features,
-            "present": present,
-            "next": {
-                "features": next_features,
-                "present": next_present,
-                "reward": (terminated.float() * R).unsqueeze(-1),
-                "terminated": terminated.unsqueeze(-1),
-                "truncated": torch.tensor(trunc).unsqueeze(-1),
-                "done": (terminated | torch.tensor(trunc)).unsqueeze(-1),
-            },
-        },
-        batch_size=[len(s)],
+    terminated, truncated = torch.tensor(term), torch.tensor(trunc)
+    return make_transitions(
+        DEFAULT_KEYS,
+        chain_states(s, torch.zeros_like(terminated)),
+        chain_states(s + 1, terminated),
+        reward=(terminated.float() * R).unsqueeze(-1),
+        terminated=terminated.unsqueeze(-1),
+        truncated=truncated.unsqueeze(-1),
+        done=(terminated | truncated).unsqueeze(-1),
     )
 
 
@@ -345,7 +327,7 @@ def train_chain(labels: str, device: torch.device, iterations: int = 150) -> tor
     for _ in range(iterations):
         fresh = chain_episodes(4, gen).to(device)
         if labels == "store":
-            fresh["value_target"] = loss.td_targets(fresh)
+            fresh["value_target"] = loss.value_targets(fresh)
         replay.extend(fresh)
         for _ in range(8):
             out = loss(replay.sample())
@@ -406,12 +388,112 @@ def test_td_lambda_targets_match_the_recursion(timeouts, lmbda):
     done = [a or b for a, b in zip(terminated, truncated, strict=True)]
     stop = terminated if timeouts == "bootstrap" else done
     expected = lambda_recursion(reward, x_next, done, stop, gamma_bar, lmbda)
-    torch.testing.assert_close(loss.td_lambda_targets(td, lmbda), expected, rtol=0, atol=1e-6)
+    one_step = loss.value_targets(td)
+    loss.make_value_estimator(ValueEstimators.TDLambda, lmbda=lmbda)
+    torch.testing.assert_close(loss.value_targets(td), expected, rtol=0, atol=1e-6)
     if lmbda == 0.0:  # one-step TD
-        torch.testing.assert_close(loss.td_lambda_targets(td, 0.0), loss.td_targets(td), rtol=0, atol=1e-6)
+        torch.testing.assert_close(loss.value_targets(td), one_step, rtol=0, atol=1e-6)
     if lmbda == 1.0 and timeouts == "terminal":  # the Monte-Carlo return of each episode
         g = [reward[0] + 0.9 * reward[1] + 0.81 * reward[2], reward[1] + 0.9 * reward[2], reward[2],
              reward[3] + 0.9 * reward[4], reward[4]]
-        torch.testing.assert_close(loss.td_lambda_targets(td, 1.0), torch.tensor(g).unsqueeze(-1))
+        torch.testing.assert_close(loss.value_targets(td), torch.tensor(g).unsqueeze(-1))
     with pytest.raises(ValueError, match="last transition"):
-        loss.td_lambda_targets(td[:4], lmbda)
+        loss.value_targets(td[:4])
+
+
+# --- the value estimators against the labels as the loss computed them before ----------------------
+def sarl_batch(b: int, *, seed: int, episode_ends: dict[int, str] | None = None) -> TensorDict:
+    """``b`` transitions of random joint states of 5 entities (13 features, some absent); with
+    ``episode_ends`` ``{t: "terminated" | "truncated"}`` they are episodes in time order ending there."""
+    gen = torch.Generator().manual_seed(seed)
+    features, next_features = torch.randn(2, b, 5, 13, generator=gen)
+    present, next_present = torch.rand(2, b, 5, generator=gen) > 0.3
+    reward = torch.randn(b, 1, generator=gen)
+    if episode_ends is None:
+        terminated, truncated = (torch.rand(2, b, 1, generator=gen) > 0.7)
+    else:
+        terminated, truncated = torch.zeros(2, b, 1, dtype=torch.bool)
+        for t, how in episode_ends.items():
+            (terminated if how == "terminated" else truncated)[t] = True
+    return make_transitions(DEFAULT_KEYS, (features, present), (next_features, next_present), reward=reward,
+                            terminated=terminated, truncated=truncated, done=terminated | truncated)
+
+
+def labels_as_before(loss: VLearningLoss, net: nn.Module, td: TensorDict, lmbda: float | None = None):
+    """``td_targets`` (``lmbda=None``) and ``td_lambda_targets`` as ``VLearningLoss`` computed them before
+    its value estimators (commit 2de0b86): the bare network under the target parameters, V̂(s')
+    selected away where it stops, γ̄ a Python float."""
+    nxt = td["next"]
+    stop = nxt["terminated"] | nxt["truncated"] if loss.timeouts == "terminal" else nxt["terminated"]
+    target = loss.target_value_network_params["module"]  # the bare network's parameters
+    with torch.no_grad(), target.to_module(net, preserve_module_state=False):
+        next_value = net(nxt["features"], nxt["present"])
+    next_value = next_value.masked_fill(stop, 0.0)
+    if lmbda is None:
+        return (nxt["reward"] + loss.gamma_bar * next_value).to(next_value.dtype)
+    labels = vec_td_lambda_return_estimate(loss.gamma_bar, lmbda, next_value[None], nxt["reward"][None],
+                                           nxt["done"][None], terminated=stop[None])
+    return labels[0].to(next_value.dtype)
+
+
+def small_sarl() -> nn.Module:
+    torch.manual_seed(0)
+    return SARL(13, mlp1=[32, 32], mlp2=[32, 16], attention=[32, 32], mlp3=[32, 32])
+
+
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+@pytest.mark.parametrize("timeouts", ["terminal", "bootstrap"])
+def test_value_estimators_give_the_labels_bit_for_bit_as_before(precision, timeouts):
+    net = small_sarl()
+    loss = VLearningLoss(net, gamma_bar=step_discount(0.9, 0.25, 0.6), timeouts=timeouts)
+    target_updater(loss, every=10)
+    with torch.no_grad():  # online ≠ target: the labels read the target
+        for p in net.parameters():
+            p.mul_(1.5)
+    assert loss.value_type is ValueEstimators.TD0 and isinstance(loss.value_estimator, TD0Labels)
+    batch = sarl_batch(256, seed=1)
+    episodes = sarl_batch(40, seed=2, episode_ends={6: "terminated", 25: "truncated", 39: "terminated"})
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bfloat16"):
+        before = labels_as_before(loss, net, batch)
+        now = loss.value_targets(batch)
+        assert now.dtype == before.dtype and torch.equal(now, before)
+        for lmbda in (0.0, 0.8, 1.0):
+            loss.make_value_estimator(ValueEstimators.TDLambda, lmbda=lmbda)
+            assert torch.equal(loss.value_targets(episodes),
+                               labels_as_before(loss, net, episodes, None if lmbda == 0 else lmbda))
+
+
+def test_make_value_estimator_choices():
+    loss = VLearningLoss(linear_net(1.0, 0.0), gamma_bar=0.9)
+    assert loss.make_value_estimator(ValueEstimators.TDLambda, lmbda=0.5) is loss
+    assert isinstance(loss.value_estimator, TDLambdaLabels) and loss.value_estimator.gamma == 0.9
+    loss.make_value_estimator(gamma=0.5)  # TD(0) again, another discount
+    assert isinstance(loss.value_estimator, TD0Labels) and loss.value_estimator.gamma == 0.5
+    with pytest.raises(NotImplementedError, match="TD0"):
+        loss.make_value_estimator(ValueEstimators.GAE)
+    with pytest.raises(ValueError, match="labels='store'"):
+        VLearningLoss(linear_net(1.0, 0.0), gamma_bar=0.9, labels="sample").make_value_estimator(
+            ValueEstimators.TDLambda, lmbda=0.5)
+    with pytest.raises(ValueError, match="lmbda"):
+        loss.make_value_estimator(ValueEstimators.TDLambda, lmbda=1.5)
+
+
+def test_a_loss_state_dict_from_before_the_tensordict_module_loads():
+    # Checkpoints written before the loss wrapped its network name the parameters without "module.".
+    net = small_sarl()
+    loss = VLearningLoss(net, gamma_bar=0.9)
+    target_updater(loss, every=10)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.25)  # online ≠ target
+    saved = loss.state_dict()
+    assert all(".module." in key for key in saved)
+    unwrapped = {key.replace(".module.", ".", 1): value for key, value in saved.items()}
+    fresh = SARL(13, mlp1=[32, 32], mlp2=[32, 16], attention=[32, 32], mlp3=[32, 32])
+    loaded = VLearningLoss(fresh, gamma_bar=0.9)
+    target_updater(loaded, every=10)
+    loaded.load_state_dict(unwrapped)
+    for key, value in saved.items():
+        assert torch.equal(loaded.state_dict()[key], value), key
+    for a, b in zip(fresh.parameters(), net.parameters(), strict=True):  # the network itself trained
+        assert torch.equal(a, b)

@@ -20,12 +20,12 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from ebcadrl.config import CONF_DIR, register_configs, to_objects
-from ebcadrl.objectives.v_learning import discounted_returns
+from ebcadrl.objectives.v_learning import VLearningLoss, discounted_returns
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.sim.reward import Outcome
 from ebcadrl.training.builders import discount_of, make_env, make_lookahead, make_value_network
 from ebcadrl.training.episodes import run_episodes
-from ebcadrl.training.imitation import transitions_from_step
+from ebcadrl.training.transitions import transitions_from_step
 
 
 def main() -> None:
@@ -58,7 +58,7 @@ def main() -> None:
     steps = []
 
     def on_step(td, active):
-        step = transitions_from_step(td, bool(cfg.model.entity_type))
+        step = transitions_from_step(td, bool(cfg.model.entity_type), VLearningLoss.default_keys())
         step["outcome"] = td["next", "info", "outcome"]
         step["discomfort"] = td["next", "info", "discomfort"]
         step["done"] = td["next", "done"].squeeze(-1)

@@ -1,10 +1,12 @@
 """Deep V-learning loss (paper section 3.3, Algorithms 1–2) and the Monte-Carlo labels for imitation.
 
-The value network is any ``nn.Module`` ``V(features [..., N, F], present [..., N] bool) → [..., 1]``.
-A stored transition is a TensorDict with the state s_t (``features``, ``present``), the next state
-s_{t+1} under ``"next"``, the per-step reward ``("next", "reward") [..., 1]`` and
-``("next", "terminated")`` and ``("next", "truncated")`` ``[..., 1]`` bool; with store-time labels also
-``value_target [..., 1]``.
+The value network is any ``nn.Module`` ``V(features [..., N, F], present [..., N] bool) → [..., 1]``;
+the loss runs it as a ``TensorDictModule``. A stored transition is a TensorDict with the state s_t
+(``features``, ``present``), the next state s_{t+1} under ``"next"``, the per-step reward
+``("next", "reward") [..., 1]`` and ``("next", "terminated")``, ``("next", "truncated")`` and
+``("next", "done")`` ``[..., 1]`` bool; with store-time labels also ``value_target [..., 1]``. Those are
+the default names: ``make_transitions`` lays a transition out under the loss's ``tensor_keys``, so
+``set_keys`` renames reach whatever builds them.
 
 TD label (one step, target network V̂, per-step discount γ̄ = γ^(Δt·v_pref))::
 
@@ -16,23 +18,27 @@ so bootstrapping it too counts the goal's proximity twice (the authors' network,
 elsewhere in our simulator to |δ| < 0.01, gets timeout labels 0.75 above its values that way:
 ``experiments/recipe/``), and the release and CrowdNav label every episode's last step ``y = r``.
 ``timeouts="bootstrap"`` is the textbook treatment of a time limit that is not part of the task.
+The labels come from the loss's value estimator (``make_value_estimator``: TD(0), or TD(λ) over whole
+episodes; ``objectives.td_labels``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
-from torchrl.objectives import HardUpdate, LossModule
+from torchrl.objectives import HardUpdate, LossModule, ValueEstimators
 from torchrl.objectives.utils import distance_loss
-from torchrl.objectives.value.functional import vec_td_lambda_return_estimate
+
+from ebcadrl.objectives.td_labels import LabelKeys, TD0Labels, TDLambdaLabels
 
 LABEL_MODES = ("store", "sample")
 LOSS_FUNCTIONS = ("l2", "smooth_l1")
-TIMEOUT_LABELS = ("terminal", "bootstrap")
+LABEL_ESTIMATORS = {ValueEstimators.TD0: TD0Labels, ValueEstimators.TDLambda: TDLambdaLabels}
 
 
 def step_discount(gamma: float, time_step: float, v_pref: float) -> float:
@@ -86,7 +92,19 @@ def target_updater(loss: LossModule, every: int) -> HardUpdate:
     return HardUpdate(loss, value_network_update_interval=int(every) - 1)
 
 
-def _next(key: NestedKey) -> tuple[str, ...]:
+class _ValueModule(TensorDictModule):
+    """A ``TensorDictModule`` that sets its outputs into the TensorDict as they are: tensordict 0.14's
+    own writer passes each through ``TensorDict.from_any``, which searches the import path for pandas
+    on every call, files stat-ed and all."""
+
+    def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
+        out = tensordict if tensordict_out is None else tensordict_out
+        for key, tensor in zip(self.out_keys_source if out_keys is None else out_keys, tensors, strict=True):
+            out.set(key, tensor)
+        return out
+
+
+def next_key(key: NestedKey) -> tuple[str, ...]:
     """``key`` under ``"next"``, flat: ``("a", "b") → ("next", "a", "b")``."""
     return unravel_key(("next", key))
 
@@ -98,9 +116,10 @@ class VLearningLoss(LossModule):
         value_network: ``V(features [..., N, F], present [..., N]) → [..., 1]``. Its parameters are
             the online parameters (shared storage: training the loss trains this module); a detached
             copy is kept as the target network, refreshed by a target updater (``target_updater`` or
-            TorchRL's ``HardUpdate`` / ``SoftUpdate``).
+            TorchRL's ``HardUpdate`` / ``SoftUpdate``). The loss runs it as a ``TensorDictModule``
+            reading ``features``/``present`` and writing ``value``.
         gamma_bar: per-step discount γ̄ = γ^(Δt·v_pref), see ``step_discount``.
-        labels: ``"store"``: the batch carries ``value_target``, computed by ``td_targets`` when the
+        labels: ``"store"``: the batch carries ``value_target``, computed by ``value_targets`` when the
             transitions were stored (the paper's Algorithm 2); ``"sample"``: computed at sampling time
             from the current target network and written into the input TensorDict.
         loss_function: ``"l2"`` (MSE, the paper) or ``"smooth_l1"``.
@@ -115,36 +134,27 @@ class VLearningLoss(LossModule):
     """
 
     @dataclass
-    class _AcceptedKeys:
-        """Configurable TensorDict keys (``set_keys``); next-state entries are read under ``"next"``.
+    class _AcceptedKeys(LabelKeys):
+        """Configurable TensorDict keys (``set_keys``): the labels' (``LabelKeys``: ``value_target``,
+        read in "store" mode and written in "sample" mode, ``value``, ``reward``, ``done``,
+        ``terminated``, ``truncated``) and these; next-state entries are read under ``"next"``.
 
         Attributes:
             features: entity rows ``[..., N, F]`` of s_t, and of s_{t+1} under ``"next"``.
             present: ``[..., N]`` bool presence mask of those rows.
-            reward: per-step reward ``[..., 1]``, read as ``("next", reward)``.
-            terminated: ``[..., 1]`` bool, read as ``("next", terminated)``.
-            truncated: ``[..., 1]`` bool (a timeout), read as ``("next", truncated)`` with
-                ``timeouts="terminal"``.
-            done: ``[..., 1]`` bool, the episode's last step, read as ``("next", done)`` by
-                ``td_lambda_targets``.
-            value_target: TD label ``[..., 1]`` (read in "store" mode, written in "sample" mode).
             priority: per-sample |V − y| ``[..., 1]``, written to the input.
         """
 
         features: NestedKey = "features"
         present: NestedKey = "present"
-        reward: NestedKey = "reward"
-        terminated: NestedKey = "terminated"
-        truncated: NestedKey = "truncated"
-        done: NestedKey = "done"
-        value_target: NestedKey = "value_target"
         priority: NestedKey = "td_error"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.TD0
     out_keys = ["loss_value", "td_error", "value", "target"]
 
-    value_network: nn.Module
+    value_network: TensorDictModule
     value_network_params: TensorDictParams
     target_value_network_params: TensorDictParams
 
@@ -161,8 +171,6 @@ class VLearningLoss(LossModule):
             raise ValueError(f"labels must be one of {LABEL_MODES}, got {labels!r}")
         if loss_function not in LOSS_FUNCTIONS:
             raise ValueError(f"loss_function must be one of {LOSS_FUNCTIONS}, got {loss_function!r}")
-        if timeouts not in TIMEOUT_LABELS:
-            raise ValueError(f"timeouts must be one of {TIMEOUT_LABELS}, got {timeouts!r}")
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         if not 0.0 < float(gamma_bar) <= 1.0:
@@ -174,7 +182,38 @@ class VLearningLoss(LossModule):
         self.loss_function = loss_function
         self.reduction = reduction
         self.timeouts = timeouts
-        self.convert_to_functional(value_network, "value_network", create_target_params=True)
+        k = self.tensor_keys
+        module = _ValueModule(value_network, in_keys=[k.features, k.present], out_keys=[k.value])
+        self.convert_to_functional(module, "value_network", create_target_params=True)
+        self.register_load_state_dict_pre_hook(_nest_unwrapped_parameters)
+        self.make_value_estimator()
+
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams) -> VLearningLoss:
+        """Choose the labels: ``ValueEstimators.TD0`` (the default, ``TD0Labels``) or
+        ``ValueEstimators.TDLambda`` (``lmbda=λ``, ``TDLambdaLabels``: whole episodes, so store-time
+        labels only). ``gamma`` defaults to ``gamma_bar``; the loss's ``timeouts`` and keys apply."""
+        value_type = self.default_value_estimator if value_type is None else value_type
+        if value_type not in LABEL_ESTIMATORS:
+            names = sorted(v.name for v in LABEL_ESTIMATORS)
+            raise NotImplementedError(f"VLearningLoss labels by {names}, not {value_type}")
+        if value_type is not ValueEstimators.TD0 and self.labels == "sample":
+            raise ValueError(f"{value_type.name} labels whole episodes: they need labels='store'")
+        hyperparams.setdefault("gamma", self.gamma_bar)
+        estimator = LABEL_ESTIMATORS[value_type](
+            value_network=self.value_network, timeouts=self.timeouts, **hyperparams
+        )
+        self._value_estimator, self.value_type = estimator, value_type
+        self._forward_value_estimator_keys()
+        return self
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        """After ``set_keys``: the value network, the estimator and ``in_keys`` read the new names."""
+        k = self.tensor_keys
+        self.value_network.in_keys = [k.features, k.present]
+        self.value_network.out_keys = [k.value]
+        if self._value_estimator is not None:
+            self._value_estimator.set_keys(**{f.name: getattr(k, f.name) for f in fields(LabelKeys)})
+        self._set_in_keys()
 
     def _set_in_keys(self) -> None:
         k = self.tensor_keys
@@ -182,9 +221,9 @@ class VLearningLoss(LossModule):
         if self.labels == "store":
             keys.append(k.value_target)
         else:
-            keys += [_next(k.features), _next(k.present), _next(k.reward), _next(k.terminated)]
+            keys += [next_key(k.features), next_key(k.present), next_key(k.reward), next_key(k.terminated)]
             if self.timeouts == "terminal":
-                keys.append(_next(k.truncated))
+                keys.append(next_key(k.truncated))
         self._in_keys = keys
 
     @property
@@ -195,75 +234,28 @@ class VLearningLoss(LossModule):
             self._set_in_keys()
         return self._in_keys
 
-    def _value(self, params: TensorDictParams, features: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
-        # preserve_module_state=False: the default re-wraps the target buffers as trainable
-        # Parameters, and writes those back into the target TensorDictParams.
-        with params.to_module(self.value_network, preserve_module_state=False):
-            return self.value_network(features, present)
-
-    def _bootstrap(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(reward, stop, V̂(s'))`` ``[..., 1]`` each, no grad: V̂ from the TARGET parameters, set to 0
-        where ``stop`` (``terminated``, or ``truncated`` too with ``timeouts="terminal"``)."""
-        k = self.tensor_keys
-        reward = tensordict.get(_next(k.reward))
-        stop = tensordict.get(_next(k.terminated)).bool()
-        if self.timeouts == "terminal":
-            stop = stop | tensordict.get(_next(k.truncated)).bool()
-        with torch.no_grad():
-            next_value = self._value(
-                self.target_value_network_params,
-                tensordict.get(_next(k.features)),
-                tensordict.get(_next(k.present)),
-            )
-        if next_value.shape != reward.shape or stop.shape != reward.shape:
-            raise ValueError(
-                f"V(s') {tuple(next_value.shape)}, reward {tuple(reward.shape)} and terminated "
-                f"{tuple(stop.shape)} must have one shape [..., 1]"
-            )
-        # Select rather than multiply: V̂ of a terminal state may be anything, even non-finite.
-        return reward, stop, next_value.masked_fill(stop, 0.0)
-
-    def td_targets(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """TD labels ``y = r + γ̄·V̂_target(s')·(1 − stop)`` ``[..., 1]``, no grad, from the TARGET
-        parameters. Reads the next state, ``("next", reward)``, ``("next", terminated)`` and, with
-        ``timeouts="terminal"``, ``("next", truncated)`` (``stop`` = either)."""
-        reward, _, next_value = self._bootstrap(tensordict)
-        return (reward + self.gamma_bar * next_value).to(next_value.dtype)
-
-    def td_lambda_targets(self, episodes: TensorDictBase, lmbda: float) -> torch.Tensor:
-        """TD(λ) labels ``[T, 1]`` of whole episodes' transitions ``[T]`` in time order, no grad, from
-        the TARGET parameters: ``y_t = r_t + γ̄·[(1 − λ)·V̂(s_{t+1}) + λ·y_{t+1}]`` within an episode and
-        ``y_t = r_t + γ̄·V̂(s_{t+1})·(1 − stop)`` at its last step (``("next", done)`` marks it; ``stop``
-        as in ``td_targets``). λ = 0 gives ``td_targets``' labels, λ = 1 the Monte-Carlo return
-        (bootstrapped at a timeout with ``timeouts="bootstrap"``)."""
-        if not 0.0 <= float(lmbda) <= 1.0:
-            raise ValueError(f"lmbda must be in [0, 1], got {lmbda}")
-        if episodes.batch_dims != 1:
-            raise ValueError(f"td_lambda_targets takes transitions [T], got {tuple(episodes.batch_size)}")
-        done = episodes.get(_next(self.tensor_keys.done)).bool()
-        if not bool(done[-1]):
-            raise ValueError("td_lambda_targets: the last transition must end an episode (('next', 'done'))")
-        if float(lmbda) == 0.0:  # TorchRL's vectorised estimate fails on λ = 0; it is the one-step label
-            return self.td_targets(episodes)
-        reward, stop, next_value = self._bootstrap(episodes)
-        labels = vec_td_lambda_return_estimate(
-            self.gamma_bar, float(lmbda), next_value[None], reward[None], done[None], terminated=stop[None]
-        )
-        return labels[0].to(next_value.dtype)
+    def value_targets(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Labels ``[..., 1]`` of ``tensordict``'s transitions by the value estimator, no grad, from the
+        TARGET parameters: TD(0) ``y = r + γ̄·V̂(s')·(1 − stop)`` by default (``stop`` is
+        ``("next", terminated)``, or ``("next", truncated)`` too with ``timeouts="terminal"``)."""
+        return self.value_estimator.value_estimate(tensordict, target_params=self.target_value_network_params)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Loss on a batch of transitions ``[...]``; see the class docstring for the outputs."""
         k = self.tensor_keys
-        value = self._value(self.value_network_params, tensordict.get(k.features), tensordict.get(k.present))
+        with self.value_network_params.to_module(self.value_network, preserve_module_state=False):
+            # preserve_module_state=False: the default re-wraps the target buffers as trainable
+            # Parameters, and writes those back into the target TensorDictParams.
+            value = self.value_network(tensordict.select(k.features, k.present)).get(k.value)
         if self.labels == "sample":
-            target = self.td_targets(tensordict)
+            target = self.value_targets(tensordict)
             tensordict.set(k.value_target, target)
         else:
             target = tensordict.get(k.value_target, default=None)
             if target is None:
                 raise KeyError(
                     f"labels='store' needs {k.value_target!r} in the batch: label transitions with "
-                    "VLearningLoss.td_targets when storing them, or use labels='sample'"
+                    "VLearningLoss.value_targets when storing them, or use labels='sample'"
                 )
             target = target.detach().to(value.dtype)
         if value.shape != target.shape:
@@ -278,3 +270,42 @@ class VLearningLoss(LossModule):
             {"loss_value": loss, "td_error": error.mean(), "value": value.mean(), "target": target.mean()},
             batch_size=[],
         )
+
+
+def make_transitions(
+    keys: VLearningLoss._AcceptedKeys,
+    state: tuple[torch.Tensor, torch.Tensor],
+    next_state: tuple[torch.Tensor, torch.Tensor],
+    *,
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    truncated: torch.Tensor,
+    done: torch.Tensor,
+) -> TensorDict:
+    """Transitions ``[...]`` laid out as a ``VLearningLoss`` with ``tensor_keys`` ``keys`` reads them:
+    ``state`` = (features ``[..., N, F]``, present ``[..., N]``) of s_t, and under ``"next"``
+    ``next_state``'s with ``reward``, ``terminated``, ``truncated`` and ``done`` ``[..., 1]``."""
+    out = TensorDict(batch_size=reward.shape[:-1])
+    for key, value in (
+        (keys.features, state[0]),
+        (keys.present, state[1]),
+        (next_key(keys.features), next_state[0]),
+        (next_key(keys.present), next_state[1]),
+        (next_key(keys.reward), reward),
+        (next_key(keys.terminated), terminated),
+        (next_key(keys.truncated), truncated),
+        (next_key(keys.done), done),
+    ):
+        out.set(key, value)
+    return out
+
+
+def _nest_unwrapped_parameters(loss: VLearningLoss, state_dict: dict, prefix: str, *_) -> None:
+    """Load a state dict written before the loss wrapped its network in a ``TensorDictModule``: its
+    ``value_network_params.<name>`` are ``value_network_params.module.<name>`` now (likewise the
+    target's)."""
+    for key in loss.value_network_params.keys(True, True):  # ("module", ...): below the wrapper
+        for group in ("value_network_params", "target_value_network_params"):  # the same names
+            new, old = (f"{prefix}{group}.{'.'.join(k)}" for k in (key, key[1:]))
+            if new not in state_dict and old in state_dict:
+                state_dict[new] = state_dict.pop(old)

@@ -14,6 +14,7 @@ from torch import nn
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.envs import EnvBase, ParallelEnv
 from torchrl.modules import EGreedyModule
+from torchrl.objectives import ValueEstimators
 
 from ebcadrl.config import DEMO_SEED_OFFSET, Config, validate_config
 from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork, frozen_kernel
@@ -192,6 +193,8 @@ def _assemble_trainer(cfg: Config, run_dir: Path, train_env: EnvBase, device: to
     loss = VLearningLoss(
         value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss, timeouts=a.timeout_labels
     ).to(device)
+    if a.lmbda > 0:  # λ-returns of whole episodes, labelled when each ends (Trainer.pending)
+        loss.make_value_estimator(ValueEstimators.TDLambda, lmbda=a.lmbda)
     updater = target_updater(loss, every=a.target_update_episodes * a.updates_per_episode)
     # algo.compile's updates also take PyTorch's fused SGD kernel: one pass over the parameters
     # instead of a few ops per tensor (about 0.6 ms of a 15-ms bfloat16 update). The same step; only

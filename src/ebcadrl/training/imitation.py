@@ -10,33 +10,10 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from ebcadrl.metrics import EpisodeTracker
-from ebcadrl.objectives.v_learning import discounted_returns
+from ebcadrl.objectives.v_learning import VLearningLoss, discounted_returns, next_key
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.episodes import run_episodes
-from ebcadrl.training.transitions import state_features
-
-
-def transitions_from_step(td: TensorDictBase, entity_type: bool) -> TensorDict:
-    """The learner's view of one batched env step ``td`` (batch ``[...]``): ``features``/``present``
-    of s_t, and under ``"next"`` those of s_{t+1} with ``reward``, ``terminated``, ``truncated`` and
-    ``done`` ``[..., 1]``."""
-    features, present = state_features(td, entity_type)
-    next_features, next_present = state_features(td["next"], entity_type)
-    return TensorDict(
-        {
-            "features": features,
-            "present": present,
-            "next": {
-                "features": next_features,
-                "present": next_present,
-                "reward": td["next", "reward"],
-                "terminated": td["next", "terminated"],
-                "truncated": td["next", "truncated"],
-                "done": td["next", "done"],
-            },
-        },
-        batch_size=td.batch_size,
-    )
+from ebcadrl.training.transitions import transitions_from_step
 
 
 def collect_demonstrations(
@@ -44,37 +21,38 @@ def collect_demonstrations(
     demonstrator: Callable[[TensorDictBase], TensorDictBase],
     num_episodes: int,
     *,
+    keys: VLearningLoss._AcceptedKeys,
     entity_type: bool,
     discount: float,
     progress: bool = True,
 ) -> tuple[TensorDict, list]:
-    """Play ``num_episodes`` scenes with the demonstrator; return their transitions ``[M]`` labelled
-    with ``value_target [M, 1]`` = Σ_{t≥i} γ̄^(t−i)·r_t (``discount`` = γ̄), and the episode records."""
+    """Play ``num_episodes`` scenes with the demonstrator; return their transitions ``[M]`` laid out
+    under ``keys`` (the loss's ``tensor_keys``) and labelled with ``value_target [M, 1]`` =
+    Σ_{t≥i} γ̄^(t−i)·r_t (``discount`` = γ̄), and the episode records."""
     steps: list[TensorDict] = []
+    playing: list[torch.Tensor] = []  # per step, the rows still playing a requested scene [B]
     tracker = EpisodeTracker(env.batch_size[0], time_step=env.time_step, discount=discount, device=env.device)
     records: list = []
 
     def on_step(td: TensorDictBase, active: torch.Tensor) -> None:
-        step = transitions_from_step(td, entity_type)
-        step["done"] = td["next", "done"].squeeze(-1)
-        step["active"] = active
-        steps.append(step)
+        steps.append(transitions_from_step(td, entity_type, keys))
+        playing.append(active)
         records.extend(tracker.update(td["next"], td["robot", "position"], active=active))
 
     run_episodes(env, demonstrator, num_episodes, on_step, desc="demonstrations", progress=progress)
     rollout = torch.stack(steps, dim=1)  # [B, T]
-    returns = discounted_returns(rollout["next", "reward"].squeeze(-1), rollout["done"], discount)
-    rollout["value_target"] = returns.unsqueeze(-1)
+    done = rollout.get(next_key(keys.done)).squeeze(-1)
+    returns = discounted_returns(rollout.get(next_key(keys.reward)).squeeze(-1), done, discount)
+    rollout.set(keys.value_target, returns.unsqueeze(-1))
     # Rows past the requested scenes play extra episodes whose (possibly unfinished) returns are dropped.
-    data = rollout[rollout["active"]]
-    del data["done"], data["active"]
-    return data, records
+    return rollout[torch.stack(playing, dim=1)], records
 
 
 def fit_value_network(
     network: nn.Module,
     data: TensorDictBase,
     *,
+    keys: VLearningLoss._AcceptedKeys,
     epochs: int,
     lr: float,
     momentum: float,
@@ -83,9 +61,10 @@ def fit_value_network(
     generator: torch.Generator | None = None,
     precision: str = "float32",
 ) -> list[float]:
-    """Regress ``V(features, present)`` on ``value_target`` (MSE, SGD with momentum) over ``data``
-    ``[M]`` for ``epochs`` shuffled passes, forward in ``precision`` (``bfloat16``: autocast, the
-    weights stay float32, as ``algo.precision`` runs the RL updates); returns each epoch's mean loss."""
+    """Regress ``V(features, present)`` on ``value_target`` (MSE, SGD with momentum; the entries of
+    ``data [M]`` under ``keys``, the loss's ``tensor_keys``) for ``epochs`` shuffled passes, forward in
+    ``precision`` (``bfloat16``: autocast, the weights stay float32, as ``algo.precision`` runs the RL
+    updates); returns each epoch's mean loss."""
     optimizer = torch.optim.SGD(network.parameters(), lr=lr, momentum=momentum)
     n = data.batch_size[0]
     losses = []
@@ -95,10 +74,10 @@ def fit_value_network(
         total = 0.0
         for start in range(0, n, batch_size):
             batch = data[order[start : start + batch_size]]
-            with torch.autocast(batch["features"].device.type, dtype=torch.bfloat16,
-                                enabled=precision == "bfloat16"):
-                value = network(batch["features"], batch["present"])
-            loss = nn.functional.mse_loss(value.float(), batch["value_target"])
+            features = batch.get(keys.features)
+            with torch.autocast(features.device.type, dtype=torch.bfloat16, enabled=precision == "bfloat16"):
+                value = network(features, batch.get(keys.present))
+            loss = nn.functional.mse_loss(value.float(), batch.get(keys.value_target))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -15,9 +15,9 @@ from tensordict import TensorDict, TensorDictBase
 class PendingEpisodes:
     """The running episode of each of ``num_rows`` env rows, at most ``max_steps`` transitions each.
 
-    ``add(step)`` takes one transition per row (a TensorDict ``[num_rows]`` with ``("next", "done")``
-    ``[num_rows, 1]``) and returns the episodes that ended with it: their transitions ``[M]``, each
-    episode contiguous and in time order (``("next", "done")`` True at its last step), or ``None``.
+    ``add(step, done)`` takes one transition per row (a TensorDict ``[num_rows]``) and whether it ends
+    the row's episode (``done``, ``num_rows`` bools in any shape), and returns the episodes that ended
+    with it: their transitions ``[M]``, each episode contiguous and in time order, or ``None``.
     """
 
     def __init__(self, num_rows: int, max_steps: int) -> None:
@@ -25,7 +25,7 @@ class PendingEpisodes:
         self.length = torch.zeros(self.num_rows, dtype=torch.long)
         self._data: TensorDict | None = None  # [num_rows, max_steps], allocated from the first step
 
-    def add(self, step: TensorDictBase) -> TensorDict | None:
+    def add(self, step: TensorDictBase, done: torch.Tensor) -> TensorDict | None:
         if step.batch_size != torch.Size([self.num_rows]):
             raise ValueError(f"PendingEpisodes.add: expected a step [{self.num_rows}], got {step.batch_size}")
         if self._data is None:
@@ -35,7 +35,7 @@ class PendingEpisodes:
         rows = torch.arange(self.num_rows)
         self._data[rows, self.length.to(self._data.device)] = step
         self.length += 1
-        done = step["next", "done"].reshape(self.num_rows).cpu()
+        done = done.reshape(self.num_rows).cpu()
         if not bool(done.any()):
             return None
         ended = done.nonzero().squeeze(-1).tolist()

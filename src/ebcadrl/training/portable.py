@@ -20,6 +20,7 @@ import copy
 from typing import Any
 
 import torch
+from tensordict.utils import NestedKey, unravel_key
 
 from ebcadrl.models.features import ENTITY_FEATURES, ROBOT_FEATURES
 
@@ -69,38 +70,43 @@ def _with_storage(state: dict[str, Any], storage: Any) -> dict[str, Any]:
     return {**state, "replay": replay}
 
 
-# Where features sit: the replay storage, and the episodes in flight (``training.pending``, flat keys).
-_PENDING_FEATURES = ("features", "next.features")
-
-
 def _convert(tensors: Any, keys: tuple[str, ...], pack: bool) -> Any:
     """A copy of the mapping ``tensors`` (its type and attributes kept: an OrderedDict's _metadata is
-    what TensorDict needs to load it) with each of ``keys`` packed, or unpacked back."""
-    out = copy.copy(tensors)
+    what TensorDict needs to load it) with each of ``keys`` packed, or unpacked back; ``tensors`` itself
+    where there is nothing to convert."""
+    out = tensors
     for key in keys:
         if pack and key in out:
+            out = copy.copy(out) if out is tensors else out
             out[f"{key}.{PACKED}"] = pack_features(out.pop(key))
         elif not pack and f"{key}.{PACKED}" in out:
+            out = copy.copy(out) if out is tensors else out
             out[key] = unpack_features(out.pop(f"{key}.{PACKED}"))
     return out
 
 
-def _convert_checkpoint(state: dict[str, Any], pack: bool) -> dict[str, Any]:
-    out = _with_storage(state, _convert(_storage(state), ("features",), pack))
+def _convert_checkpoint(state: dict[str, Any], features: NestedKey, pack: bool) -> dict[str, Any]:
+    """``state`` with the features at ``features`` (the loss's key) packed or unpacked, in the replay
+    storage and in the episodes in flight (``training.pending``, the next state's too). Both hold their
+    tensors under flat keys, nested keys joined by ``.``."""
+    key = unravel_key(features)
+    flat = key if isinstance(key, str) else ".".join(key)
+    storage = _convert(_storage(state), (flat,), pack)
+    out = state if storage is _storage(state) else _with_storage(state, storage)
     if "transitions" in state.get("pending", {}):
-        pending = dict(state["pending"])
-        pending["transitions"] = _convert(pending["transitions"], _PENDING_FEATURES, pack)
-        out["pending"] = pending
+        held = _convert(state["pending"]["transitions"], (flat, f"next.{flat}"), pack)
+        if held is not state["pending"]["transitions"]:
+            out = {**out, "pending": {**state["pending"], "transitions": held}}
     return out
 
 
-def pack_checkpoint(state: dict[str, Any]) -> dict[str, Any]:
-    """A copy of a ``Trainer.save`` state whose replay (and in-flight) features are packed."""
-    return _convert_checkpoint(state, pack=True)
+def pack_checkpoint(state: dict[str, Any], features: NestedKey) -> dict[str, Any]:
+    """A copy of a ``Trainer.save`` state whose replay (and in-flight) features, at the key
+    ``features`` (``VLearningLoss.tensor_keys.features``), are packed."""
+    return _convert_checkpoint(state, features, pack=True)
 
 
-def unpack_checkpoint(state: dict[str, Any]) -> dict[str, Any]:
-    """``state`` with packed features expanded back to float32; the same object if nothing is packed."""
-    if "replay" not in state or f"features.{PACKED}" not in _storage(state):
-        return state
-    return _convert_checkpoint(state, pack=False)
+def unpack_checkpoint(state: dict[str, Any], features: NestedKey) -> dict[str, Any]:
+    """``state`` with packed features (at the key ``features``) expanded back to float32; the same
+    object if nothing is packed."""
+    return _convert_checkpoint(state, features, pack=False) if "replay" in state else state

@@ -24,14 +24,14 @@ from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.modules import EGreedyModule
-from torchrl.objectives import HardUpdate
+from torchrl.objectives import HardUpdate, ValueEstimators
 from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
 from ebcadrl.config import Config
 from ebcadrl.metrics import EpisodeRecord, EpisodeTracker, summarize, write_episodes_csv
 from ebcadrl.models.compiled import FrozenValueNetwork
-from ebcadrl.objectives.v_learning import VLearningLoss
+from ebcadrl.objectives.v_learning import VLearningLoss, next_key
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.env import CrowdNavEnv
 from ebcadrl.training.checkpoint import (
@@ -46,11 +46,12 @@ from ebcadrl.training.checkpoint import (
 )
 from ebcadrl.training.evaluation import evaluate_policy
 from ebcadrl.training.faults import fault_point
-from ebcadrl.training.imitation import collect_demonstrations, fit_value_network, transitions_from_step
+from ebcadrl.training.imitation import collect_demonstrations, fit_value_network
 from ebcadrl.training.inductor_passes import UnfuseAddmm
 from ebcadrl.training.loggers import log_scalars
 from ebcadrl.training.pending import PendingEpisodes
 from ebcadrl.training.portable import pack_checkpoint, unpack_checkpoint
+from ebcadrl.training.transitions import transitions_from_step
 from ebcadrl.training.wandb_run import (
     BEST_EPISODE,
     BEST_WS,
@@ -139,9 +140,9 @@ class Trainer:
         # reads it once per round of updates, not once per update)
         self._loss_sum = torch.zeros((), device=device)
         self._saved_episode: int | None = None  # the episode of the last checkpoint written or loaded
-        # algo.lmbda > 0: transitions wait here for their episode's end (its λ-return labels)
+        # TD(λ) labels (algo.lmbda > 0): transitions wait here for their episode's end
         self.pending: PendingEpisodes | None = None
-        if cfg.algo.lmbda > 0:
+        if loss.value_type is ValueEstimators.TDLambda:
             max_steps = math.ceil(cfg.env.time_limit / cfg.env.time_step) + 1
             self.pending = PendingEpisodes(train_env.batch_size.numel(), max_steps)
         self._video_env: CrowdNavEnv | None = None
@@ -212,7 +213,7 @@ class Trainer:
         state["log_window"] = self._log_window_state()
         save_atomic(state, self.last_path)
         if self.cfg.trainer.portable_checkpoint:
-            save_atomic(pack_checkpoint(state), self.portable_path)
+            save_atomic(pack_checkpoint(state, self.loss.tensor_keys.features), self.portable_path)
         self._saved_episode = self.counters.episodes
 
     def _simulator_state(self) -> dict[str, Any]:
@@ -288,7 +289,8 @@ class Trainer:
     def load(self, path: Path) -> None:
         """Restore everything ``save`` wrote, from ``last.pt`` or ``portable.pt`` (call before the
         collector is created)."""
-        state = unpack_checkpoint(load_checkpoint(path, map_location=self.device))
+        saved = load_checkpoint(path, map_location=self.device)
+        state = unpack_checkpoint(saved, self.loss.tensor_keys.features)
         if state.get("method") != self.cfg.method:
             raise ValueError(
                 f"checkpoint {path} is from method {state.get('method')!r}, this run is {self.cfg.method!r}"
@@ -337,6 +339,7 @@ class Trainer:
             self.demo_env,
             self.demonstrator,
             a.il_episodes,
+            keys=self.loss.tensor_keys,
             entity_type=self.entity_type,
             discount=self.discount,
             progress=self.cfg.trainer.progress,
@@ -344,6 +347,7 @@ class Trainer:
         losses = fit_value_network(
             self.value_network,
             data,
+            keys=self.loss.tensor_keys,
             epochs=a.il_epochs,
             lr=a.il_lr,
             momentum=a.momentum,
@@ -479,7 +483,7 @@ class Trainer:
                 acting_s += time.perf_counter() - tick
                 tick = time.perf_counter()
                 rollout = batch.reshape(num_rows, -1)
-                self._collect(transitions_from_step(rollout, self.entity_type))
+                self._collect(transitions_from_step(rollout, self.entity_type, self.loss.tensor_keys))
                 records = tracker.update_rollout(rollout)
                 c.env_steps += rollout.numel()
                 session_steps += rollout.numel()
@@ -559,17 +563,18 @@ class Trainer:
     def _collect(self, transitions: TensorDictBase) -> None:
         """Label and store a collector batch's transitions ``[rows, steps]``: one-step TD labels now,
         or (``algo.lmbda > 0``) TD(λ) labels of each episode once it has ended."""
-        a = self.cfg.algo
+        keys = self.loss.tensor_keys
         if self.pending is None:
             transitions = transitions.reshape(-1)
-            if a.labels == "store":
-                transitions["value_target"] = self.loss.td_targets(transitions)
+            if self.loss.labels == "store":
+                transitions.set(keys.value_target, self.loss.value_targets(transitions))
             self._store(transitions)
             return
+        done = transitions.get(next_key(keys.done))
         for t in range(transitions.shape[1]):
-            episodes = self.pending.add(transitions[:, t])
+            episodes = self.pending.add(transitions[:, t], done[:, t])
             if episodes is not None:
-                episodes["value_target"] = self.loss.td_lambda_targets(episodes, a.lmbda)
+                episodes.set(keys.value_target, self.loss.value_targets(episodes))
                 self._store(episodes)
 
     def _store(self, transitions: TensorDictBase) -> None:
