@@ -18,7 +18,7 @@ from ebcadrl.models.compiled import CompiledValueNetwork, FrozenValueNetwork
 from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
-from ebcadrl.sim.reward import Outcome, RewardFunction, eb_cadrl_reward
+from ebcadrl.sim.reward import Outcome, RewardConfig, RewardFunction
 from ebcadrl.sim.transition import score_observation_moves
 
 DT = 0.25
@@ -36,7 +36,7 @@ TIE_TOL = 1e-6
 
 
 def make_policy(net, **kwargs) -> OneStepLookahead:
-    reward_fn = RewardFunction(eb_cadrl_reward(), time_step=DT, time_limit=T_MAX)
+    reward_fn = RewardFunction(RewardConfig(), time_step=DT, time_limit=T_MAX)
     return OneStepLookahead(
         net, reward_fn, holonomic_actions(V_PREF), time_step=DT, discount=DISCOUNT, **kwargs
     )
@@ -550,7 +550,7 @@ def test_drives_crowdnav_env_with_egreedy():
         child=two(0.1, 0.4, 0.3, 1.0),
         obstacle=EntityTypeConfig([1, 1], [0.3, 0.7], [0.0, 0.0]),
     )
-    env = CrowdNavEnv(EnvConfig(), entities, eb_cadrl_reward(), num_envs=4, seed=0)
+    env = CrowdNavEnv(EnvConfig(), entities, RewardConfig(), num_envs=4, seed=0)
     small = random_net(mlp1=(32, 16), mlp2=(16, 8), attention=(16,), mlp3=(32, 16))
     lookahead = OneStepLookahead(
         small, env.reward_fn, env.actions, time_step=env.time_step, discount=DISCOUNT

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -11,9 +12,9 @@ from tensordict import TensorDict
 
 from ebcadrl.metrics import (
     CSV_COLUMNS,
-    DEFAULT_WS_WEIGHTS,
     EpisodeRecord,
     EpisodeTracker,
+    WeightedScoreConfig,
     bootstrap_ratio_intervals,
     danger_distance_values,
     read_episodes_csv,
@@ -430,7 +431,8 @@ def test_summarize_rates_and_ws():
     assert s["WS"] == pytest.approx(-0.35, abs=1e-12)
     assert s["WS_lo"] <= s["WS"] <= s["WS_hi"]
     assert summarize(_mixed(), {"child": 1.0}, n_boot=50)["WS"] == pytest.approx(0.3, abs=1e-12)
-    assert summarize(_mixed(), DEFAULT_WS_WEIGHTS, n_boot=50)["WS"] == pytest.approx(-0.35, abs=1e-12)
+    paper = asdict(WeightedScoreConfig())
+    assert summarize(_mixed(), paper, n_boot=50)["WS"] == pytest.approx(-0.35, abs=1e-12)
     with pytest.raises(ValueError, match="pedestrian"):
         summarize(_mixed(), {"pedestrian": 1.0})
 

@@ -107,7 +107,7 @@ def test_log_episode_video_lands_on_its_validation_step(orca_episode, tmp_path, 
     log_episode_video(None, frames, step=5)  # no logger, no-op
     log_episode_video(object(), frames, step=5)  # not W&B, no-op
     monkeypatch.setenv("WANDB_MODE", "offline")
-    logger = make_logger("wandb", tmp_path, name="video", mode="offline")
+    logger = make_logger("wandb", tmp_path, name="video", mode="offline", project="ebcadrl")
     try:
         log_scalars(logger, {"il/loss": 1.0}, step=1)
         log_scalars(logger, {"il/loss": 0.5}, step=2)  # W&B's global step is now 2

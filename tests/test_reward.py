@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
 from omegaconf import OmegaConf
 
+from ebcadrl.config import CONF_DIR
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, TYPE_NAMES, EntityType
 from ebcadrl.sim.reward import (
     CollisionPenalty,
@@ -21,15 +23,19 @@ from ebcadrl.sim.reward import (
     Outcome,
     RewardConfig,
     RewardFunction,
-    eb_cadrl_reward,
-    sarl_gp_reward,
-    sarl_reward,
     validate_reward,
 )
 
 INF = math.inf
 DT, T_MAX, D_MAX, R = 0.25, 35.0, 10.0, 0.3
 TOL = 1e-6
+
+
+def reward_option(name: str) -> RewardConfig:
+    """The ``reward`` option ``name`` of ``conf/`` (where the SARL and SARL-GP weights are written) on
+    ``RewardConfig``'s defaults (EB-CADRL's)."""
+    stated = OmegaConf.load(Path(CONF_DIR) / "reward" / f"{name}.yaml")
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(RewardConfig), stated))
 
 
 def dists(adult=INF, bicycle=INF, child=INF, obstacle=INF) -> torch.Tensor:
@@ -43,7 +49,7 @@ def step(rf: RewardFunction, d: torch.Tensor, *, goal=5.0, t=5.0, d_max=D_MAX, r
 
 @pytest.fixture
 def eb() -> RewardFunction:
-    return RewardFunction(eb_cadrl_reward(), time_step=DT, time_limit=T_MAX)
+    return RewardFunction(RewardConfig(), time_step=DT, time_limit=T_MAX)
 
 
 # --- branch 1: timeout -------------------------------------------------------------------------------
@@ -223,7 +229,8 @@ def test_nothing_happens(eb):
 
 
 def test_sarl_reward():
-    rf = RewardFunction(sarl_reward(), time_step=DT, time_limit=5.0)  # t_pref unused without time bonus
+    # t_pref is unused without the time bonus
+    rf = RewardFunction(reward_option("sarl"), time_step=DT, time_limit=5.0)
     for etype in EntityType:
         name = TYPE_NAMES[etype]
         assert step(rf, dists(**{name: -0.1}), goal=5.0, t=1.0)[:3] == (
@@ -242,7 +249,7 @@ def test_sarl_reward():
 
 
 def test_sarl_gp_reward():
-    rf = RewardFunction(sarl_gp_reward(), time_step=DT, time_limit=T_MAX)
+    rf = RewardFunction(reward_option("sarl_gp"), time_step=DT, time_limit=T_MAX)
     for etype in EntityType:
         name = TYPE_NAMES[etype]
         assert step(rf, dists(**{name: -0.1}), goal=5.0)[:3] == (
@@ -292,7 +299,7 @@ def test_broadcasts_over_lookahead_batch(eb):
 def test_runs_on_cuda():
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
-    rf = RewardFunction(eb_cadrl_reward(), time_step=DT, time_limit=T_MAX, device="cuda")
+    rf = RewardFunction(RewardConfig(), time_step=DT, time_limit=T_MAX, device="cuda")
     d = dists(child=-0.1).cuda().expand(2, 81, 4)
     out = rf(d, torch.full((2, 81), 5.0, device="cuda"), 5.0, D_MAX, R)
     assert out.reward.is_cuda
@@ -319,7 +326,8 @@ def test_hydra_dotted_overrides():
 
 
 def test_presets_differ_where_the_paper_says():
-    eb, sarl, gp = eb_cadrl_reward(), sarl_reward(), sarl_gp_reward()
+    eb, sarl, gp = reward_option("eb_cadrl"), reward_option("sarl"), reward_option("sarl_gp")
+    assert eb == RewardConfig()
     assert eb.collision == CollisionPenalty(-1.0, -1.5, -2.0, -0.5)
     assert eb.discomfort == DiscomfortByType(
         Discomfort(0.1, 0.5), Discomfort(0.2, 1.0), Discomfort(0.2, 1.0), Discomfort(0.0, 0.0)
@@ -375,7 +383,7 @@ def test_recorded_step_rewards_from_their_dmin(ebcadrl_reference):
     here) and the collision scan order do not enter; the release has no obstacle distance in ``dmin``.
     """
     data = json.loads((ebcadrl_reference / "rollouts.json").read_text())
-    rf = RewardFunction(eb_cadrl_reward(), time_step=DT, time_limit=T_MAX)
+    rf = RewardFunction(RewardConfig(), time_step=DT, time_limit=T_MAX)
     d, goal, time, want, too_close = [], [], [], [], []
     for rollout in data["rollouts"]:
         for s in rollout["steps"]:

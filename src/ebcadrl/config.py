@@ -20,7 +20,10 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 
+from ebcadrl.metrics import WeightedScoreConfig
 from ebcadrl.models.factory import ModelConfig, build_value_network
+from ebcadrl.objectives.td_labels import TIMEOUT_LABELS
+from ebcadrl.objectives.v_learning import LABEL_MODES, LOSS_FUNCTIONS
 from ebcadrl.policy.lookahead import PolicyConfig, validate_policy
 from ebcadrl.runtime import PRECISIONS
 from ebcadrl.sim.entities import EntitiesConfig
@@ -72,16 +75,6 @@ class AlgoConfig:
 
 
 @dataclass
-class WeightedScoreConfig:
-    """WS = SR − Σ_type weight·CR(type) (paper eq. weighted_score)."""
-
-    adult: float = 1.0
-    bicycle: float = 2.0
-    child: float = 4.0
-    obstacle: float = 0.5
-
-
-@dataclass
 class TrainerConfig:
     """Where and how the loop runs: device, threads, workers, evaluation and checkpoint cadence."""
 
@@ -118,6 +111,9 @@ class LoggerConfig:
     log_model: bool = True  # W&B: the best checkpoint as a model artifact (false for big sweeps)
 
 
+LOGGER_BACKENDS = ("wandb", "csv", "tensorboard", "none")  # logger.backend (training.loggers makes them)
+
+
 @dataclass
 class Config:
     """The whole run. ``method`` names the preset (a label for tables and logs)."""
@@ -136,7 +132,6 @@ class Config:
     overwrite: bool = False  # discard the run in the run dir and start a new one there
 
 
-LOGGER_BACKENDS = ("wandb", "csv", "tensorboard", "none")
 SCENE_TRIALS = 32
 # The demonstrations' scenes come from the train split at seed + DEMO_SEED_OFFSET (builders.make_env).
 DEMO_SEED_OFFSET = 1_000_003
@@ -239,17 +234,17 @@ def validate_config(cfg: Config) -> None:
             raise ValueError(f"{key} must be in [0, 1], got {value}")
     if t.test_checkpoint not in ("best", "last"):
         raise ValueError(f"trainer.test_checkpoint must be 'best' or 'last', got {t.test_checkpoint!r}")
-    if a.labels not in ("store", "sample"):
-        raise ValueError(f"algo.labels must be 'store' or 'sample', got {a.labels!r}")
+    if a.labels not in LABEL_MODES:
+        raise ValueError(f"algo.labels must be one of {LABEL_MODES}, got {a.labels!r}")
     if not 0.0 <= a.lmbda <= 1.0:
         raise ValueError(f"algo.lmbda must be in [0, 1], got {a.lmbda}")
     if a.lmbda > 0 and a.labels != "store":
         raise ValueError(f"algo.lmbda={a.lmbda} needs algo.labels=store (λ-returns are computed when an "
                          "episode is stored), got algo.labels={a.labels!r}")
-    if a.timeout_labels not in ("terminal", "bootstrap"):
-        raise ValueError(f"algo.timeout_labels must be 'terminal' or 'bootstrap', got {a.timeout_labels!r}")
-    if a.loss not in ("l2", "smooth_l1"):
-        raise ValueError(f"algo.loss must be 'l2' or 'smooth_l1', got {a.loss!r}")
+    if a.timeout_labels not in TIMEOUT_LABELS:
+        raise ValueError(f"algo.timeout_labels must be one of {TIMEOUT_LABELS}, got {a.timeout_labels!r}")
+    if a.loss not in LOSS_FUNCTIONS:
+        raise ValueError(f"algo.loss must be one of {LOSS_FUNCTIONS}, got {a.loss!r}")
     if a.replay_capacity < a.batch_size:
         raise ValueError(
             f"algo.replay_capacity ({a.replay_capacity}) must be >= algo.batch_size ({a.batch_size})"

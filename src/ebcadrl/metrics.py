@@ -53,10 +53,18 @@ from torch import Tensor
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, TYPE_NAMES
 from ebcadrl.sim.reward import Outcome
 
-OUTCOME_NAMES = ("success", "collision", "timeout")
-_OUTCOME_BY_ID = {int(Outcome.SUCCESS): "success", int(Outcome.COLLISION): "collision"}
-DEFAULT_WS_WEIGHTS: dict[str, float] = {"adult": 1.0, "bicycle": 2.0, "child": 4.0, "obstacle": 0.5}
+SUCCESS, COLLISION, TIMEOUT = Outcome.SUCCESS.label, Outcome.COLLISION.label, Outcome.TIMEOUT.label
 Z_95 = NormalDist().inv_cdf(0.975)  # 1.95996…
+
+
+@dataclass
+class WeightedScoreConfig:
+    """WS = SR − Σ_type weight·CR(type) (paper eq. weighted_score); the defaults are the paper's."""
+
+    adult: float = 1.0
+    bicycle: float = 2.0
+    child: float = 4.0
+    obstacle: float = 0.5
 
 
 # --------------------------------------------------------------------------------------------- records
@@ -64,14 +72,14 @@ Z_95 = NormalDist().inv_cdf(0.975)  # 1.95996…
 class EpisodeRecord:
     """One finished episode.
 
-    outcome: ``"success"``, ``"collision"`` or ``"timeout"``; collided_type: the type name on collision,
-    else None. time (s), steps, discounted_return (Σ_t γ̄^t r_t, t from 0), path_length (m).
-    min_distance: per type name, the minimum d(e, t) over the episode (m; +inf if the type is absent,
-    ≤ 0 after a collision with it). danger_time / intrusion_time: seconds with d_min < the danger /
-    personal-space threshold (a collision step counts, d_min ≤ 0). danger_sum / danger_count: per type,
-    Σ and number of steps with 0 < d(e, t) < danger; danger_values: those d(e, t) themselves (float32,
-    in step order; empty when the tracker does not keep them). jerk: mean |j_t| (m/s³, see
-    ``EpisodeTracker``), NaN when the episode has fewer than 3 steps.
+    outcome: ``"success"``, ``"collision"`` or ``"timeout"`` (``Outcome.label``); collided_type: the type
+    name on collision, else None. time (s), steps, discounted_return (Σ_t γ̄^t r_t, t from 0),
+    path_length (m). min_distance: per type name, the minimum d(e, t) over the episode (m; +inf if the
+    type is absent, ≤ 0 after a collision with it). danger_time / intrusion_time: seconds with d_min <
+    the danger / personal-space threshold (a collision step counts, d_min ≤ 0). danger_sum /
+    danger_count: per type, Σ and number of steps with 0 < d(e, t) < danger; danger_values: those
+    d(e, t) themselves (float32, in step order; empty when the tracker does not keep them). jerk: mean
+    |j_t| (m/s³, see ``EpisodeTracker``), NaN when the episode has fewer than 3 steps.
     """
 
     scene_id: int
@@ -415,14 +423,15 @@ class EpisodeTracker:
 
         records = []
         for i, r in enumerate(rows.cpu().numpy()):
-            name = _OUTCOME_BY_ID.get(int(outc[i]), "timeout")
+            ended = Outcome(int(outc[i]))  # a row done while still RUNNING ran out of time too
+            name = ended.label if ended in (Outcome.SUCCESS, Outcome.COLLISION) else TIMEOUT
             c = int(coll[i])
             mine = p_row == r
             records.append(
                 EpisodeRecord(
                     scene_id=int(scene[i]),
                     outcome=name,
-                    collided_type=TYPE_NAMES[c] if name == "collision" and c >= 0 else None,
+                    collided_type=TYPE_NAMES[c] if name == COLLISION and c >= 0 else None,
                     time=float(t_end[i]),
                     steps=int(steps[i]),
                     discounted_return=float(ret[i]),
@@ -496,7 +505,7 @@ def bootstrap_ratio_intervals(
 
 
 def _check_weights(ws_weights: Mapping[str, float] | None) -> dict[str, float]:
-    weights = dict(DEFAULT_WS_WEIGHTS if ws_weights is None else ws_weights)
+    weights = asdict(WeightedScoreConfig()) if ws_weights is None else dict(ws_weights)
     unknown = set(weights) - set(TYPE_NAMES)
     if unknown:
         raise ValueError(f"ws_weights has unknown entity types {sorted(unknown)}; known: {TYPE_NAMES}")
@@ -513,7 +522,7 @@ def summarize(
 ) -> dict[str, float]:
     """Aggregate episode records into the flat metric dict described in the module docstring.
 
-    ws_weights: per type name w_type for WS (default ``DEFAULT_WS_WEIGHTS``, the paper's; types left out
+    ws_weights: per type name w_type for WS (default ``WeightedScoreConfig``'s, the paper's; types left out
     weigh 0). Rates get Wilson intervals, everything else a seeded percentile bootstrap over episodes
     (``n_boot`` resamples; 0 skips it and leaves those bounds NaN, e.g. for cheap per-batch training
     logs). Every value is a Python float (NaN where undefined).
@@ -526,8 +535,8 @@ def summarize(
 
     outcome = np.array([r.outcome for r in records], dtype=object)
     collided = np.array([r.collided_type or "" for r in records], dtype=object)
-    success = (outcome == "success").astype(np.float64)
-    collision = (outcome == "collision").astype(np.float64)
+    success = (outcome == SUCCESS).astype(np.float64)
+    collision = (outcome == COLLISION).astype(np.float64)
     by_type = {t: (collision > 0) & (collided == t) for t in TYPE_NAMES}
 
     def rate(key: str, hits: np.ndarray) -> None:
@@ -539,7 +548,7 @@ def summarize(
     rate("CR", collision)
     for t in TYPE_NAMES:
         rate(f"CR_{t}", by_type[t])
-    rate("timeout_rate", outcome == "timeout")
+    rate("timeout_rate", outcome == TIMEOUT)
 
     # Ratio statistics Σ y / Σ w, all bootstrapped on the same episode resamples.
     ones = np.ones(n)

@@ -10,11 +10,7 @@ defaults:
   - logger: wandb
   - trainer: default
   - _self_
-
-method: eb_cadrl
-seed: 0
-resume: false     # continue the run in the run dir (src/ebcadrl/training/run_dir.py: what may change)
-overwrite: false  # discard the run in the run dir and start a new one
+# method, seed, resume and overwrite: the defaults of Config (ebcadrl/config.py)
 
 hydra:
   # ebcadrl.train writes .hydra/ itself once the run dir's contract is checked, so that a refused

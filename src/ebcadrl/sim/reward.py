@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import torch
 
-from ebcadrl.sim.entities import NUM_ENTITY_TYPES, TYPE_NAMES
+from ebcadrl.sim.entities import TYPE_NAMES
 
 
 class Outcome(IntEnum):
@@ -23,6 +23,12 @@ class Outcome(IntEnum):
     SUCCESS = 1
     COLLISION = 2
     TIMEOUT = 3
+
+    @property
+    def label(self) -> str:
+        """The name episode records, their CSVs and the drawn frames use: ``success``, ``collision``,
+        ``timeout`` or ``running``."""
+        return self.name.lower()
 
 
 @dataclass
@@ -71,31 +77,6 @@ class RewardConfig:
     t_pref: float = 10.0
     proximity: bool = True
     timeout: float = 0.0
-
-
-def eb_cadrl_reward() -> RewardConfig:
-    """The paper's EB-CADRL reward (per-type collision and discomfort, time and proximity terms)."""
-    return RewardConfig()
-
-
-def sarl_reward() -> RewardConfig:
-    """CrowdNav's SARL reward: collision −0.25, success +1, discomfort (d − 0.2)·0.5·Δt, timeout 0."""
-    return RewardConfig(
-        collision=CollisionPenalty(-0.25, -0.25, -0.25, -0.25),
-        discomfort=DiscomfortByType(*(Discomfort(0.2, 0.5) for _ in range(NUM_ENTITY_TYPES))),
-        success=1.0,
-        time_bonus=False,
-        proximity=False,
-        timeout=0.0,
-    )
-
-
-def sarl_gp_reward() -> RewardConfig:
-    """SARL-GP: EB-CADRL's branches with uniform collision −0.25 and discomfort 0.1 m / 0.5."""
-    return RewardConfig(
-        collision=CollisionPenalty(-0.25, -0.25, -0.25, -0.25),
-        discomfort=DiscomfortByType(*(Discomfort(0.1, 0.5) for _ in range(NUM_ENTITY_TYPES))),
-    )
 
 
 def _finite(value: object, key: str) -> float:

@@ -8,9 +8,9 @@ from typing import Any
 
 from torchrl.record.loggers import Logger, get_logger
 
+from ebcadrl.config import LOGGER_BACKENDS
 from ebcadrl.training.wandb_run import declare_metrics, is_wandb
 
-BACKENDS = ("wandb", "csv", "tensorboard", "none")
 WANDB_MODES = ("offline", "online", "disabled")
 
 
@@ -19,8 +19,8 @@ def make_logger(
     run_dir: str | Path,
     *,
     name: str,
-    mode: str = "offline",
-    project: str = "ebcadrl",
+    mode: str,
+    project: str,
     group: str | None = None,
     config: dict[str, Any] | None = None,
     run_id: str | None = None,
@@ -35,8 +35,8 @@ def make_logger(
     evaluation of it) to its W&B run; ``job_type``, ``tags``, ``notes`` and ``group`` identify a new one
     (``wandb_run.run_identity``). Returns ``None`` for ``none``.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"logger.backend must be one of {BACKENDS}, got {backend!r}")
+    if backend not in LOGGER_BACKENDS:
+        raise ValueError(f"logger.backend must be one of {LOGGER_BACKENDS}, got {backend!r}")
     run_dir = Path(run_dir)
     if backend == "none":
         return None

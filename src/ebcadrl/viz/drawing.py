@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ebcadrl.sim.entities import EntityType
+from ebcadrl.sim.reward import Outcome
 from ebcadrl.viz.episode import Episode
 
 # Per type: colour, centre marker, legend name.
@@ -115,9 +116,10 @@ class SceneDrawer:
 
     def _status(self, k: int) -> str:
         ep = self.ep
-        if k < ep.num_frames - 1 or ep.outcome == "running":
+        if k < ep.num_frames - 1 or ep.outcome == Outcome.RUNNING.label:
             return ""
-        return f" — collision ({ep.collided_type})" if ep.outcome == "collision" else f" — {ep.outcome}"
+        collided = ep.outcome == Outcome.COLLISION.label
+        return f" — {ep.outcome} ({ep.collided_type})" if collided else f" — {ep.outcome}"
 
     def draw(self, k: int) -> None:
         """Move every artist to frame ``k``."""
@@ -129,7 +131,7 @@ class SceneDrawer:
             label.set_position((x, y + ep.entity_radius[i] + 0.08))
         self.robot.set_center(tuple(ep.robot_position[k]))
         self.path.set_data(ep.robot_position[: k + 1, 0], ep.robot_position[: k + 1, 1])
-        collided = ep.outcome == "collision" and k == ep.num_frames - 1
+        collided = ep.outcome == Outcome.COLLISION.label and k == ep.num_frames - 1
         self.robot.set_edgecolor("red" if collided else ROBOT_EDGE)
         parts = [self.label, f"scene {ep.scene_id}" if ep.scene_id is not None else None,
                  f"Time = {ep.time[k]:.2f} s"]

@@ -36,7 +36,7 @@ class Episode:
     entity_type: np.ndarray
     present: np.ndarray
     entity_goal: np.ndarray | None = None
-    outcome: str = "running"
+    outcome: str = Outcome.RUNNING.label
     collided_type: str | None = None
     scene_id: int | None = None
     wall_center: np.ndarray | None = None
@@ -49,10 +49,6 @@ class Episode:
     def frame_at(self, t: float) -> int:
         """The frame index closest to time ``t`` (s), clipped to the episode."""
         return int(np.clip(np.argmin(np.abs(self.time - t)), 0, self.num_frames - 1))
-
-
-_OUTCOME_NAMES = {int(Outcome.SUCCESS): "success", int(Outcome.COLLISION): "collision",
-                  int(Outcome.TIMEOUT): "timeout"}
 
 
 def _np(x: torch.Tensor) -> np.ndarray:
@@ -75,11 +71,11 @@ def episode_from_steps(
             break
     last = obs[-1]
     ent = first["entities"]
-    collided, outcome = -1, "running"
+    collided, outcome = -1, Outcome.RUNNING
     if "info" in last.keys():
         collided = int(last["info", "collided_type"][row])
-        outcome = _OUTCOME_NAMES.get(int(last["info", "outcome"][row]), "running")
-    hit = TYPE_NAMES[collided] if outcome == "collision" and 0 <= collided < len(TYPE_NAMES) else None
+        outcome = Outcome(int(last["info", "outcome"][row]))
+    hit = TYPE_NAMES[collided] if outcome == Outcome.COLLISION and 0 <= collided < len(TYPE_NAMES) else None
     return Episode(
         time=np.array([float(o["time"][row]) for o in obs]),
         robot_position=np.stack([_np(o["robot", "position"][row]) for o in obs]),
@@ -90,7 +86,7 @@ def episode_from_steps(
         entity_type=_np(ent["type"][row]).astype(np.int64),
         present=_np(ent["present"][row]).astype(bool),
         entity_goal=None if entity_goal is None else np.asarray(entity_goal, dtype=np.float64),
-        outcome=outcome,
+        outcome=outcome.label,
         collided_type=hit,
         scene_id=int(first["info", "scene_id"][row]) if "info" in first.keys() else None,
         **_walls(first, row),

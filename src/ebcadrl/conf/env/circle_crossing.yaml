@@ -3,10 +3,5 @@ defaults:
   - square_crossing
   - _self_
 time_limit: 25.0
-scenario:
-  kind: circle_crossing
-  circle_radius: 4.0
-robot:
-  v_pref: 1.0
-  start: [0.0, -4.0]
-  goal: [0.0, 4.0]
+scenario: {kind: circle_crossing, circle_radius: 4.0}
+robot: {v_pref: 1.0, start: [0.0, -4.0], goal: [0.0, 4.0]}

@@ -30,7 +30,6 @@ algo:
   eps_end: 0.1
   eps_decay_episodes: 1500
 trainer:
-  eval_num_envs: 100
   val_every_episodes: 500
   val_episodes: 200
   test_episodes: 500

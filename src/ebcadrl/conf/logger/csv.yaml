@@ -1,7 +1,2 @@
 backend: csv
-mode: offline
-project: ebcadrl
-group: null
-name: null
-video: false
-log_model: true
+video: false  # validation videos go to W&B only

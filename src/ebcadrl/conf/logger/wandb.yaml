@@ -1,7 +1,2 @@
-backend: wandb
-mode: offline
-project: ebcadrl
-group: null
-name: null
-video: true
-log_model: true
+# W&B, offline unless mode=online (upload later with `wandb sync`): the defaults of LoggerConfig
+# (ebcadrl/config.py).

@@ -1,6 +1,3 @@
-# LSTM-RL: an LSTM over the entities by decreasing distance.
+# LSTM-RL: an LSTM over the entities by decreasing distance (widths: lstm_hidden, lstm_mlp).
 name: lstm_rl
 entity_type: false
-lstm_hidden: 50
-lstm_mlp: [150, 100, 100]
-init_from: null

@@ -5,8 +5,3 @@ discomfort:
   bicycle:  {distance: 0.1, penalty: 0.5}
   child:    {distance: 0.1, penalty: 0.5}
   obstacle: {distance: 0.1, penalty: 0.5}
-success: 1.0
-time_bonus: true
-t_pref: 10.0
-proximity: true
-timeout: 0.0
