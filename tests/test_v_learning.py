@@ -20,7 +20,6 @@ from ebcadrl.objectives.v_learning import (
     VLearningLoss,
     discounted_returns,
     make_transitions,
-    monte_carlo_returns,
     step_discount,
     target_updater,
 )
@@ -221,9 +220,8 @@ def test_discounted_returns_two_episodes_in_a_row():
     expected = torch.tensor([[1.5, 1.0, 2.0, 3.5, 1.0], [0.25, 0.5, 1.0, 2.0, 4.0]])
     torch.testing.assert_close(discounted_returns(reward, done, g), expected)
     torch.testing.assert_close(discounted_returns(reward[0], done[0], g), expected[0])
-    torch.testing.assert_close(
-        monte_carlo_returns(torch.tensor([1.0, 1.0, 1.0]), 0.9), torch.tensor([2.71, 1.9, 1.0])
-    )
+    one_episode = discounted_returns(torch.ones(3), torch.zeros(3, dtype=torch.bool), 0.9)
+    torch.testing.assert_close(one_episode, torch.tensor([2.71, 1.9, 1.0]))
     with pytest.raises(ValueError):
         discounted_returns(reward, done[:, :3], g)
 

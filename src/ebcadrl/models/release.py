@@ -18,7 +18,7 @@ from torch import nn
 from ebcadrl.models.sarl import SARL
 
 RELEASE_MODULES = ("mlp1", "mlp2", "attention", "mlp3")
-_RELEASE_KEY = re.compile(r"^(mlp1|mlp2|attention|mlp3)\.(\d+)\.(weight|bias)$")
+_RELEASE_KEY = re.compile(rf"^({'|'.join(RELEASE_MODULES)})\.(\d+)\.(weight|bias)$")
 # Where a training checkpoint may keep the value network's state_dict, in order of preference.
 NESTED_KEYS = ("value_network", "model", "state_dict", "model_state_dict")
 

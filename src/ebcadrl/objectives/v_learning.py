@@ -75,12 +75,6 @@ def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma_bar: floa
     return out
 
 
-def monte_carlo_returns(rewards: torch.Tensor, gamma_bar: float) -> torch.Tensor:
-    """Returns ``G_i = Σ_{t≥i} γ̄^(t−i)·r_t`` of one episode per row: ``rewards [..., T] → [..., T]``.
-    These are the imitation-learning labels of every visited state."""
-    return discounted_returns(rewards, torch.zeros_like(rewards, dtype=torch.bool), gamma_bar)
-
-
 def target_updater(loss: LossModule, every: int) -> HardUpdate:
     """A ``HardUpdate`` that copies online → target params on every ``every``-th ``step()`` call.
 
