@@ -129,13 +129,22 @@ def test_resume_of_a_missing_run_starts_one_and_says_so(tmp_path, caplog):
 
 # ------------------------------------------------------------------------------------------------ sweeps
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])
-def test_a_sweep_runs_past_an_invalid_job_and_fails_at_its_end(launcher, tmp_path):
-    extra = [] if launcher == "basic" else ["hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2"]
+def test_a_sweep_runs_past_an_invalid_job_and_fails_at_its_end(launcher, tmp_path, monkeypatch):
+    """The invalid job is recorded and the others run, with either launcher. joblib (two jobs at a time,
+    the project's local launcher) also logs each job to its own W&B run of the sweep's group."""
+    from test_sweeps import wandb_run_groups
+
+    extra = [] if launcher == "basic" else ["hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2",
+                                            "logger=wandb"]
+    monkeypatch.setenv("WANDB_MODE", "offline")
     sweep = tmp_path / "sweep"
     proc = train_cli("-m", *TINY, "algo.lr=0.001,-1,0.002", f"hydra.sweep.dir={sweep}", *extra)
     assert proc.returncode == 1, (proc.stdout + proc.stderr)[-3000:]
-    finished = sorted(p.parents[2].name[:2] for p in sweep.glob("*/eval/test/metrics.json"))
-    assert finished == ["0-", "2-"]  # the jobs before and after the invalid one ran
+    finished = sorted(p.parents[2] for p in sweep.glob("*/eval/test/metrics.json"))
+    assert [p.name[:2] for p in finished] == ["0-", "2-"]  # the jobs before and after the invalid one ran
+    if launcher == "joblib":
+        (id_a, group_a), (id_b, group_b) = (wandb_run_groups(p) for p in finished)
+        assert id_a != id_b and group_a == group_b == f"eb_cadrl-{sweep.name}"
     out = proc.stdout + proc.stderr
     assert "1 sweep job(s) failed" in out
     assert "#1 " in out and "algo.lr=-1: invalid configuration: algo.lr must be" in out
@@ -252,3 +261,23 @@ def test_cuda_without_cuda_is_refused_before_the_run_dir_is_touched(tmp_path):
     assert not (tmp_path / "run" / "config.yaml").exists()
     with pytest.raises(ValueError, match="trainer.device must be auto, cpu, cuda or cuda:N"):
         resolve_device("gpu")
+
+
+def test_an_output_folder_that_cannot_be_made_is_refused_naming_the_key(tmp_path):
+    from ebcadrl.training.output_location import OutputLocationCheck, output_location_problem
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    assert output_location_problem(a_file) == f"{a_file} is a file, not a folder"
+    assert output_location_problem(a_file / "run" / "x") == f"{a_file} is a file, not a folder"
+    assert output_location_problem(tmp_path / "new" / "run") is None and (tmp_path / "new" / "run").is_dir()
+    if Path("/proc").is_dir():  # a folder nothing can be made in, even by root
+        assert output_location_problem("/proc/ebcadrl/run").startswith("cannot create it")
+    sweep = OmegaConf.create({"hydra": {"sweep": {"dir": str(a_file / "sweep")}}})
+    with pytest.raises(SystemExit, match=r"hydra\.sweep\.dir=.*a_file is a file, not a folder; choose"):
+        OutputLocationCheck().on_multirun_start(config=sweep)
+    # from the command line: one line naming the key, before Hydra's job runner would trace back
+    proc = train_cli(*TINY, f"hydra.run.dir={a_file}")
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith(f"ebcadrl: hydra.run.dir={a_file}: ")
+    assert a_file.read_text() == "not a folder"

@@ -18,7 +18,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ebcadrl.metrics import WeightedScoreConfig
 from ebcadrl.models.factory import ModelConfig, build_value_network
@@ -36,7 +36,7 @@ CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 
 @dataclass
 class AlgoConfig:
-    """Imitation learning then Parallel Deep V-learning (paper §3.3, DESIGN §5). Episode counts are
+    """Imitation learning then Parallel Deep V-learning (paper §3.3, docs/design.md §5). Episode counts are
     finished episodes over all parallel envs."""
 
     gamma: float = 0.9  # per second of travel at v_pref: the per-step discount is gamma ** (dt * v_pref)
@@ -68,9 +68,9 @@ class AlgoConfig:
     # of the SGD updates, imitation's included: float32 or bfloat16 (autocast; weights stay float32),
     # or auto: bfloat16 where the device computes it natively, else float32 (runtime.choose_precision)
     precision: str = "auto"
-    # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: ~1.5x the
-    # updates/s in bfloat16 on a CPU (with the UnfuseAddmm pass), nothing measurable in float32; the
-    # first update compiles (~20 s)
+    # torch.compile the updates' loss (forward and backward) and take the fused SGD kernel: it pays in
+    # bfloat16 on a CPU (with the UnfuseAddmm pass), not in float32; the first update compiles
+    # (docs/compilation.md, docs/performance.md)
     compile: bool = False
 
 
@@ -273,6 +273,20 @@ def register_configs() -> None:
     ConfigStore.instance().store(name="config_schema", node=Config)
     if not OmegaConf.has_resolver("short_dirname"):
         OmegaConf.register_new_resolver("short_dirname", short_dirname)
+
+
+def program_options(schema: type[Config]) -> DictConfig:
+    """The keys that a program's schema (a ``Config`` subclass) adds to ``Config``, as a node of type
+    ``schema``.
+
+    Merged after the training config in the program's defaults list (``conf/evaluate.yaml``), it makes
+    the root a ``schema``: the program's own keys then take overrides and refuse typos as the training
+    keys do. A whole ``schema`` would reset the composed training values to the dataclass defaults."""
+    node = OmegaConf.structured(schema)
+    with open_dict(node):
+        for f in fields(Config):
+            del node[f.name]
+    return node
 
 
 def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:

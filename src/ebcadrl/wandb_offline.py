@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import struct
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,23 @@ def read_wandb_records(path: str | Path) -> Iterator[Any]:
             record.ParseFromString(pending)
             pending = b""
             yield record
+
+
+def wait_until_written(folder: str | Path, timeout_s: float = 60.0) -> bool:
+    """Wait until the offline run in ``folder`` (an ``offline-run-*`` folder) holds its ``exit``
+    record: W&B's service may still be writing the file when ``finish()`` returns. Returns whether it
+    did within ``timeout_s`` seconds."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        for path in Path(folder).glob("*.wandb"):
+            try:
+                if any(r.WhichOneof("record_type") == "exit" for r in read_wandb_records(path)):
+                    return True
+            except Exception:  # a record being written: read again
+                pass
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
 
 
 @dataclass

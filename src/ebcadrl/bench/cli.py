@@ -6,20 +6,25 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import torch
 
+from ebcadrl.bench.budget import section_deadline
 from ebcadrl.bench.eval import run_eval
 from ebcadrl.bench.lookahead import run_lookahead
 from ebcadrl.bench.options import PRECISIONS, SECTIONS, BenchOptions
 from ebcadrl.bench.output import add_serial_ratios, format_table
 from ebcadrl.bench.sim import run_sim
 from ebcadrl.bench.train import run_train
-from ebcadrl.runtime import choose_precision, tune_allocator
+from ebcadrl.runtime import choose_precision, resolve_device, tune_allocator
 from ebcadrl.training.checkpoint import write_text_atomic
 
+# seconds for `bench all` (by --quick): inside the 10 and 1 minutes it promises, with start-up to spare
+DEFAULT_BUDGET_S = {False: 570.0, True: 50.0}
 RUNNERS = {"sim": run_sim, "lookahead": run_lookahead, "train": run_train, "eval": run_eval}
 
 
@@ -38,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(
         prog="python -m ebcadrl.bench",
-        description="Throughput of the EB-CADRL pipeline (DESIGN §9): ORCA and env steps, lookahead "
+        description="Throughput of the EB-CADRL pipeline (docs/design.md §9): ORCA and env steps, lookahead "
                     "decisions, SGD updates, end-to-end training and evaluation env-steps, each beside "
                     "the B = 1 figure. Progress goes to stderr, tables to stdout.",
     )
@@ -84,25 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train: run the training loop at N (>= 2) exploration rates evenly spaced along "
                         "the schedule's decay (algo.eps_start to algo.eps_end) and add the whole run's "
                         "env-steps/s (train_run_env_steps_per_s), integrated over the schedule")
+    p.add_argument("--budget", type=float, metavar="SECONDS",
+                   help="wall-time budget of the whole command: each section gets a share of the time left "
+                        "and skips (saying so) what does not fit; default 570 for all (quick: 50), none "
+                        "for one section")
     p.add_argument("--append", action="store_true",
                    help="with --json: keep the records already in OUT and add these (e.g. a --threads 2 run)")
     return p
-
-
-def resolve_bench_device(name: str) -> torch.device:
-    """``auto`` → CUDA when present, else CPU; a CUDA device without CUDA is a ``ValueError``."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ValueError(f"--device {name}: expected cpu, cuda, cuda:N or auto") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: CUDA is not available on this machine (torch "
-                         f"{torch.__version__}, built {'with' if torch.version.cuda else 'without'} CUDA)")
-    if device.type not in ("cpu", "cuda"):
-        raise ValueError(f"--device {name}: expected cpu, cuda, cuda:N or auto")
-    return device
 
 
 def options_from_args(args: argparse.Namespace) -> BenchOptions:
@@ -112,7 +105,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
                         ("--eval-rounds", args.eval_rounds), ("--replay-fill", args.replay_fill)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
-    for flag, value in (("--seconds", args.seconds), ("--train-seconds", args.train_seconds)):
+    for flag, value in (("--seconds", args.seconds), ("--train-seconds", args.train_seconds),
+                        ("--budget", args.budget)):
         if value is not None and value <= 0:
             raise ValueError(f"{flag} must be positive, got {value}")
     if args.epsilon is not None and not 0.0 <= args.epsilon <= 1.0:
@@ -120,7 +114,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
     if args.schedule and (args.schedule < 2 or args.epsilon is not None):
         raise ValueError(f"--schedule must be >= 2 and without --epsilon, got {args.schedule}"
                          + (f" with --epsilon {args.epsilon}" if args.epsilon is not None else ""))
-    device = resolve_bench_device(args.device)
+    device = resolve_device(args.device, "--device")
     return BenchOptions(
         device=device,
         threads=args.threads,
@@ -140,6 +134,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         epsilon=args.epsilon,
         schedule=args.schedule,
         compile=args.compile,
+        budget_s=args.budget or (DEFAULT_BUDGET_S[q] if args.section == "all" else None),
     )
 
 
@@ -163,9 +158,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         kept = json.loads(args.json.read_text())
         if not isinstance(kept, list):
             parser.error(f"--append: {args.json} does not hold a JSON list of records")
+    deadline = None if opts.budget_s is None else time.perf_counter() + opts.budget_s
     try:
-        for section in sections:
-            new = RUNNERS[section](opts)
+        for k, section in enumerate(sections):
+            new = RUNNERS[section](replace(opts, deadline=section_deadline(sections[k:], deadline)))
             records += new
             add_serial_ratios(records)
             print(format_table(f"\n== {section} ({device_name}, {opts.threads} thread"

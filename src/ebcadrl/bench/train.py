@@ -3,18 +3,22 @@ at a fixed ε or along the ε schedule, plus the whole run's rate integrated ove
 
 from __future__ import annotations
 
-import contextlib
-import signal
+import statistics
 import tempfile
-import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
+import torch
+
+from ebcadrl.bench.budget import alarm, budgeted, seconds_left
 from ebcadrl.bench.options import BenchOptions
-from ebcadrl.bench.timing import progress, record, time_rate
+from ebcadrl.bench.roof import matmul_roof, sarl_update_flops, sarl_update_shapes
+from ebcadrl.bench.timing import progress, record, time_rate, time_rates
 from ebcadrl.config import Config
+from ebcadrl.models.sarl import SARL
 from ebcadrl.training.builders import build_trainer
 
 
@@ -23,7 +27,7 @@ class _BudgetReached(Exception):
 
 
 class _DeadlinePassed(Exception):
-    """Raised by ``_deadline`` when the training loop overran its budget by far."""
+    """Raised when the training loop overran its window by far (a guard: it stopped reporting)."""
 
 
 @dataclass
@@ -64,27 +68,6 @@ class _BudgetProbe:
         spent = (point.acting_s + point.updating_s) - (self.start.acting_s + self.start.updating_s)
         if spent >= self.budget_s:
             raise _BudgetReached
-
-
-@contextlib.contextmanager
-def _deadline(seconds: float) -> Iterator[None]:
-    """Raise ``_DeadlinePassed`` in the main thread after ``seconds`` of wall time (SIGALRM): a guard
-    so that a training loop that stops reporting cannot run forever. A no-op off the main thread or
-    where SIGALRM does not exist."""
-    if not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def on_alarm(signum, frame):
-        raise _DeadlinePassed
-
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 def train_config(opts: BenchOptions, num_envs: int) -> Config:
@@ -133,14 +116,36 @@ def fill_replay(trainer, size: int) -> int:
     return len(replay)
 
 
-def bench_updates(trainer, opts: BenchOptions) -> dict:
+def bench_updates(trainer, opts: BenchOptions) -> list[dict]:
     """SGD updates/s of ``Trainer._update`` (sample a batch, V-learning loss, backward, SGD step,
-    target-updater step) at the configured batch size on a filled replay buffer."""
+    target-updater step) at the configured batch size on a filled replay buffer; for the SARL-type
+    networks also the update's achieved GFLOP/s (``roof.sarl_update_flops`` per update) against the
+    ``torch.mm`` roof of its own forward and backward products in ``algo.precision``, timed in repeats
+    alternating with the updates' (``roof_fraction``: the median over those rounds of each round's
+    fraction)."""
     held = fill_replay(trainer, opts.replay_fill)
-    rate, info = time_rate(trainer._update, 1, opts)
-    a = trainer.cfg.algo
-    return record("updates_per_s", a.batch_size, rate, "updates/s", opts, a.precision, compiled=a.compile,
-                  replay_size=held, labels=a.labels, **info)
+    a, net = trainer.cfg.algo, trainer.value_network
+    common = {"compiled": a.compile, "replay_size": held, "labels": a.labels}
+    if not isinstance(net, SARL):
+        rate, info = time_rate(trainer._update, 1, opts)
+        return [record("updates_per_s", a.batch_size, rate, "updates/s", opts, a.precision, **common, **info)]
+    entities = trainer.train_env.num_entities
+    target_states = a.batch_size if a.labels == "sample" else 0
+    _, flops = sarl_update_flops(net, a.batch_size, entities, target_states)
+    roof_run, roof_flops = matmul_roof(sarl_update_shapes(net, a.batch_size, entities, target_states),
+                                       getattr(torch, a.precision), opts.device)
+    (rate, info), (roof_rate, roof_info) = time_rates([(trainer._update, 1), (roof_run, 1)], opts)
+    fraction = statistics.median(flops * u / (roof_flops * r)
+                                 for u, r in zip(info.pop("rates"), roof_info["rates"], strict=True))
+    roof = roof_flops * roof_rate / 1e9
+    return [
+        record("updates_per_s", a.batch_size, rate, "updates/s", opts, a.precision, **common, **info),
+        record("update_gflops", a.batch_size, flops * rate / 1e9, "GFLOP/s", opts, a.precision,
+               compiled=a.compile, flops_per_update=flops, entities=entities, roof_gflops=roof,
+               roof_fraction=fraction),
+        record("update_matmul_roof_gflops", a.batch_size, roof, "GFLOP/s", opts, a.precision,
+               compiled=a.compile, spread=roof_info["spread"]),
+    ]
 
 
 def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict:
@@ -159,7 +164,7 @@ def bench_training_loop(trainer, opts: BenchOptions, imitation_s: float) -> dict
     t0 = time.perf_counter()
     limit = 3 * opts.train_seconds + 900  # a guard only: the warm-up takes one episode length
     try:
-        with _deadline(limit):
+        with alarm(limit, _DeadlinePassed):
             trainer.reinforcement()
     except (_BudgetReached, _DeadlinePassed):
         pass
@@ -219,26 +224,40 @@ def whole_run_record(loops: Sequence[dict], cfg: Config, opts: BenchOptions) -> 
 def run_train(opts: BenchOptions) -> list[dict]:
     """The ``train`` section: one trainer per entry of ``train_envs`` (largest first) and exploration
     rate (``--epsilon``, or the ``--schedule`` points, each with a whole-run record); updates/s are
-    measured on the first one."""
+    measured on the first one. Under ``--budget`` each training-loop window is shortened to half of
+    the section's time left per loop still to run (the other half builds the trainer, imitates and
+    waits for the window to open), and a loop is skipped or stopped once the section's share is spent."""
     records = []
     epsilons = (schedule_epsilons(Config(), opts.schedule) if opts.schedule >= 2 else [opts.epsilon])
-    for k, num_envs in enumerate(sorted(opts.train_envs, reverse=True)):
-        loops = []
-        for j, epsilon in enumerate(epsilons):
-            updates, loop = _train_once(replace(opts, epsilon=epsilon), num_envs, measure_updates=k == j == 0)
-            records += [updates] if updates else []
-            loops.append(loop)
-        records += loops
-        if opts.schedule >= 2:
-            rec = whole_run_record(loops, Config(), opts)  # the paper's schedule and episodes
-            progress("train", f"B={num_envs}: whole run, {rec['value']:.3g} env-steps/s "
-                              f"({rec['run_hours']:.1f} h of acting + updating, {rec['episodes']} episodes)")
-            records.append(rec)
-    return records
+    runs = [(num_envs, epsilon) for num_envs in sorted(opts.train_envs, reverse=True) for epsilon in epsilons]
+    loops: list[dict] = []
+    for k, (num_envs, epsilon) in enumerate(runs):
+        window = min(opts.train_seconds, seconds_left(opts) / (len(runs) - k) / 2)
+        if 0 < window < opts.train_seconds:
+            progress("train", f"B={num_envs}: window {window:.0f} s instead of {opts.train_seconds:g} s, "
+                              "to fit --budget")
+        loop_opts = replace(opts, epsilon=epsilon, train_seconds=max(window, 1.0))
+        measured = budgeted(opts, "train", f"the training loop B={num_envs}",
+                            partial(_train_once, loop_opts, num_envs, measure_updates=k == 0))
+        if measured is None:
+            break
+        updates, loop = measured
+        records += updates
+        loops.append(loop)
+        if epsilon == epsilons[-1]:  # this B's last point
+            records += loops
+            if opts.schedule >= 2:
+                rec = whole_run_record(loops, Config(), opts)  # the paper's schedule and episodes
+                progress("train", f"B={num_envs}: whole run, {rec['value']:.3g} env-steps/s "
+                                  f"({rec['run_hours']:.1f} h of acting + updating, "
+                                  f"{rec['episodes']} episodes)")
+                records.append(rec)
+            loops = []
+    return records + loops
 
 
-def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tuple[dict | None, dict]:
-    """Build a trainer and imitate; return its updates/s record (``measure_updates``; else None) and
+def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tuple[list[dict], dict]:
+    """Build a trainer and imitate; return its update records (``measure_updates``; else none) and
     its training-loop record."""
     with tempfile.TemporaryDirectory(prefix="ebcadrl-bench-") as run_dir:
         trainer = build_trainer(train_config(opts, num_envs), Path(run_dir))
@@ -247,11 +266,13 @@ def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tup
         imitation_s = time.perf_counter() - t0
         progress("train", f"B={num_envs}: imitation ({num_envs} episodes, "
                           f"{trainer.cfg.algo.il_epochs} epoch): {imitation_s:.1f} s")
-        updates = None
+        updates = []
         if measure_updates:
             updates = bench_updates(trainer, opts)
-            progress("train", f"updates (batch {updates['batch']}): {updates['value']:.3g} updates/s "
-                     f"(replay {updates['replay_size']})")
+            roof = (f", {updates[1]['value']:.3g} GFLOP/s, {updates[1]['roof_fraction']:.0%} of its mm roof "
+                    f"{updates[2]['value']:.3g}" if len(updates) > 1 else "")
+            progress("train", f"updates (batch {updates[0]['batch']}): {updates[0]['value']:.3g} updates/s"
+                     f"{roof} (replay {updates[0]['replay_size']})")
         else:
             fill_replay(trainer, opts.replay_fill)
         eps = "the schedule's start" if opts.epsilon is None else f"ε {opts.epsilon:.3g}"

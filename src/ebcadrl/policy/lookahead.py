@@ -59,8 +59,9 @@ class PolicyConfig:
     kernel: how a frozen copy runs (``models.compiled.frozen_kernel``): ``auto`` takes the fused AMX
     kernel for a SARL / EB-CADRL network in bfloat16 on a CPU with AMX and Inductor elsewhere; ``amx``
     insists on the kernel (an error where it cannot run), ``inductor`` on torch.compile. With
-    ``compile`` in training, the AMX kernel also plays validation and test, on a snapshot of the
-    weights retaken at each evaluation; otherwise they act through the compiled live network.
+    ``compile`` in training, the AMX kernel also plays acting, validation and test, on a snapshot of
+    the weights retaken after every round of updates and before each evaluation; otherwise they run
+    through the compiled live network.
     """
 
     human_model: str = "oracle"
@@ -108,6 +109,7 @@ def candidate_inputs(
     wall_center: Tensor | None = None,
     wall_half_size: Tensor | None = None,
     wall_view: Tensor | None = None,
+    wall_grid: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """What the value network and the argmax need for every candidate of ``B`` envs and ``A`` actions.
 
@@ -116,7 +118,8 @@ def candidate_inputs(
     ``oracle``: the entities move to the observation's preview of their next step; otherwise at their
     current velocity for ``time_step`` s. ``typed_features``: append the entity-type one-hot.
     Walls (``WALL_KEYS``, optional): ``wall_center``/``wall_half_size`` ``[B, W, 2]`` m and
-    ``wall_view`` ``[B, N]``, scored as ``score_robot_moves`` scores them.
+    ``wall_view`` ``[B, N]``, and ``wall_grid`` ``[B, 2]`` with the release's grid test, scored as
+    ``score_robot_moves`` scores them.
 
     Returns the candidates' reward and outcome ``[B, A]`` (the env's reward function on the move), the
     value network's input for the next joint states ``[B, A, N, F]`` and their ``present`` mask
@@ -145,6 +148,7 @@ def candidate_inputs(
         wall_center=wall_center,
         wall_half_size=wall_half_size,
         wall_view=wall_view,
+        wall_grid=wall_grid,
     )
     per_action = (*batch, A, N)
     features = robot_centric_features(

@@ -1,6 +1,6 @@
 """Batched ORCA: RVO2's agent-agent algorithm for every agent of every environment at once.
 
-The computation follows ``notes/orca.md`` (RVO2 2.0 as bundled in Python-RVO2) step by step, in float32 and
+The computation follows ``docs/orca.md`` (RVO2 2.0 as bundled in Python-RVO2) step by step, in float32 and
 in RVO2's order of operations, and reproduces the reference trajectories bit for bit where distances do not
 tie exactly:
 
@@ -452,10 +452,10 @@ def orca_velocities(
     shared by every scene), avoided as RVO2 does (obstacle lines first, hard in LP3), with
     ``time_horizon_obst`` (s; float or ``[..., N]``, required with obstacles). Without obstacles the
     result is bit for bit the same as before they existed.
-    ``compile``: run the step through ``torch.compile`` (see the module notes): the same bits, about 1.9x
-    the agent-steps/s on one CPU thread at B = 256 and ~2x more with two (Inductor's loops use OpenMP),
-    after a compilation of about a minute per process the first time (Inductor's disk cache makes later
-    processes start in seconds) and ~20 s per new block shape.
+    ``compile``: run the step through ``torch.compile`` (see the module notes): the same bits, more
+    agent-steps/s, and more again with two threads (Inductor's loops use OpenMP), after a compilation
+    per process the first time (Inductor's disk cache makes later processes start faster) and per new
+    block shape (docs/performance.md).
 
     Returns the new velocity, float32 ``[..., N, 2]``. Integrate with ``p + v * time_step``.
     """
@@ -711,7 +711,7 @@ def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd
 @functools.cache
 def _compiled_block_lp2():
     """``_block_lp2`` (fused, masked) through ``torch.compile``: one graph per block shape (static shapes
-    vectorise better here than symbolic ones, ~20% faster)."""
+    vectorise better here than symbolic ones)."""
     return torch.compile(functools.partial(_block_lp2, fused=True, lazy=False), dynamic=False)
 
 
@@ -766,3 +766,12 @@ def preferred_velocity(position: Tensor, goal: Tensor, v_pref: Tensor, time_step
     at_goal = (dist == 0).unsqueeze(-1)
     safe = torch.where(at_goal, 1.0, dist.unsqueeze(-1))
     return torch.where(at_goal, 0.0, d / safe * speed.unsqueeze(-1))
+
+
+def unit_preferred_velocity(position: Tensor, goal: Tensor) -> Tensor:
+    """The authors' release's preferred velocity: ``(goal − p) / max(|goal − p|, 1)``, the unit vector
+    towards the goal, or the offset itself within 1 m of it (RVO2 then keeps the answer within the
+    agent's max speed, v_pref). position, goal: ``[..., N, 2]`` m → ``[..., N, 2]`` m/s."""
+    d = goal - position
+    dist = _sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    return d / torch.clamp(dist, min=1.0).unsqueeze(-1)

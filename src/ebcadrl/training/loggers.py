@@ -1,8 +1,9 @@
-"""The one logger factory (DESIGN §7): W&B (offline by default), CSV, TensorBoard or none."""
+"""The one logger factory (docs/design.md §7): W&B (offline by default), CSV, TensorBoard or none."""
 
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +11,7 @@ from torchrl.record.loggers import Logger, get_logger
 
 from ebcadrl.config import LOGGER_BACKENDS
 from ebcadrl.training.wandb_run import declare_metrics, is_wandb
+from ebcadrl.wandb_offline import wait_until_written
 
 WANDB_MODES = ("offline", "online", "disabled")
 
@@ -87,7 +89,13 @@ def close_logger(logger: Logger | None) -> None:
     if logger is None:
         return
     if is_wandb(logger):
-        logger.experiment.finish()
+        run = logger.experiment
+        folder = Path(run.dir).parent
+        run.finish()
+        # offline, W&B's service finishes writing the run file after finish() returns: wait for it, so
+        # that what reads the file next (wandb sync, the dashboard builder, a test) reads all of it
+        if folder.name.startswith("offline-run-") and not wait_until_written(folder):
+            warnings.warn(f"W&B is still writing {folder} a minute after the run finished", stacklevel=2)
 
 
 RUN_ID_FILE = "wandb_run_id.txt"
