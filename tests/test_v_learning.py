@@ -1,4 +1,5 @@
-"""VLearningLoss: TD labels, target network, key remapping, Monte-Carlo returns, and convergence to the
+"""VLearningLoss: TD labels (its value estimators, bit for bit against the labels computed before them),
+target network, key remapping, old state dicts, Monte-Carlo returns, and convergence to the
 closed-form values of a chain MDP in both label modes."""
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ def test_step_discount():
 
 
 @pytest.mark.parametrize("timeouts", ["terminal", "bootstrap"])
-def test_td_targets_terminated_vs_truncated_exact(timeouts):
+def test_td0_labels_terminated_vs_truncated_exact(timeouts):
     gamma_bar = step_discount(0.9, 0.25, 1.0)
     net = linear_net(1.0, 0.0)  # the target network is a copy of this: V̂(s') = x'
     loss = VLearningLoss(net, gamma_bar=gamma_bar, timeouts=timeouts)
@@ -375,7 +376,7 @@ def lambda_recursion(reward, next_value, done, stop, gamma_bar, lmbda):
 
 @pytest.mark.parametrize("timeouts", ["terminal", "bootstrap"])
 @pytest.mark.parametrize("lmbda", [0.0, 0.7, 1.0])
-def test_td_lambda_targets_match_the_recursion(timeouts, lmbda):
+def test_td_lambda_labels_match_the_recursion(timeouts, lmbda):
     gamma_bar = 0.9
     loss = VLearningLoss(linear_net(1.0, 0.0), gamma_bar=gamma_bar, timeouts=timeouts)  # V̂(s') = x'
     # two episodes: a timeout after 3 steps, then a collision after 2
