@@ -276,7 +276,7 @@ def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tup
         else:
             fill_replay(trainer, opts.replay_fill)
         eps = "the schedule's start" if opts.epsilon is None else f"ε {opts.epsilon:.3g}"
-        progress("train", f"B={num_envs}: training loop at {eps}, ~{opts.train_seconds:g} s of acting + "
+        progress("train", f"B={num_envs}: training loop at {eps}, ~{opts.train_seconds:.0f} s of acting + "
                           "updating")
         rec = bench_training_loop(trainer, opts, imitation_s)
         progress("train", f"B={num_envs}: {rec['value']:.3g} env-steps/s (acting {rec['acting_s']:.1f} "
