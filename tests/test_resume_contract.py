@@ -4,6 +4,7 @@ and the checks that refuse typos and bad values at start."""
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import os
 import subprocess
@@ -19,7 +20,7 @@ from ebcadrl.config import CONF_DIR, MAX_SEED, check_presets, register_configs, 
 from ebcadrl.runtime import resolve_device
 from ebcadrl.sim.scenarios import SPLIT_OFFSETS
 from ebcadrl.train import run
-from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_run
+from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_launch, record_run
 from ebcadrl.training.trainer import TrainingDiverged
 from test_train import REPO
 
@@ -106,6 +107,21 @@ def test_resume_may_change_only_how_the_run_executes(tmp_path):
             prepare_run_dir(compose_dcfg(*TINY, "resume=true", "algo.episodes=40", change), run_dir)
     with pytest.raises(RunDirError, match="method: recorded 'eb_cadrl', requested 'sarl'"):
         prepare_run_dir(compose_dcfg(*TINY, "method=sarl", "resume=true", "algo.episodes=40"), run_dir)
+
+
+def test_info_json_keeps_every_launch(tmp_path):
+    """A run resumed elsewhere keeps where each launch ran (first: where it started); an info.json of the
+    older single-launch form becomes the first launch, and the run's files are written atomically."""
+    intel = {"cpu": "Intel(R) Xeon(R) Processor", "precision": {"algo.precision": {"chosen": "bfloat16"}}}
+    (tmp_path / "info.json").write_text(json.dumps(intel))
+    record_launch(tmp_path, {"cpu": "AMD EPYC", "threads": 1}, resume=True, overrides=["resume=true"])
+    launches = record_launch(tmp_path, {"cpu": "AMD EPYC", "threads": 2}, resume=True)
+    assert json.loads((tmp_path / "info.json").read_text()) == {"launches": launches}
+    assert [launch["cpu"] for launch in launches] == ["Intel(R) Xeon(R) Processor", "AMD EPYC", "AMD EPYC"]
+    assert launches[0] == intel and launches[1]["overrides"] == ["resume=true"]
+    assert launches[2]["threads"] == 2 and "overrides" not in launches[2]
+    assert launches[1]["resume"] is True and launches[1]["started"] <= launches[2]["started"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["info.json"]
 
 
 def test_resume_of_a_missing_run_starts_one_and_says_so(tmp_path, caplog):

@@ -176,7 +176,8 @@ def test_cli_smoke_run_and_printed_config(tmp_path):
     assert (tmp_path / "config.yaml").is_file() and (tmp_path / ".hydra" / "overrides.yaml").is_file()
     # the config keeps what was asked (auto), info.json says what ran here and why
     assert "precision: auto" in (tmp_path / "config.yaml").read_text()
-    info = json.loads((tmp_path / "info.json").read_text())
+    (info,) = json.loads((tmp_path / "info.json").read_text())["launches"]
+    assert info["resume"] is False and "+experiment=smoke" in info["overrides"]
     assert info["precision"]["policy.precision"]["chosen"] in ("float32", "bfloat16")
     assert info["precision"]["algo.precision"]["reason"].startswith("auto: ")
     assert info["cpu"] and info["acting"]

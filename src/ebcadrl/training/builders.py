@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 import logging
 import warnings
 from dataclasses import asdict
@@ -24,8 +23,8 @@ from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.policy.orca_robot import OrcaRobotPolicy
 from ebcadrl.runtime import choose_precision, cpu_model, resolve_device, usable_cores
 from ebcadrl.sim.env import CrowdNavEnv
-from ebcadrl.training.checkpoint import write_text_atomic
 from ebcadrl.training.loggers import make_logger, read_run_id, write_run_id
+from ebcadrl.training.run_dir import record_launch
 from ebcadrl.training.trainer import Trainer
 from ebcadrl.training.wandb_run import run_identity
 
@@ -189,7 +188,7 @@ def _assemble_trainer(cfg: Config, run_dir: Path, train_env: EnvBase, device: to
     runtime = {"cpu": cpu_model(), "device": str(device), "torch": torch.__version__, "threads": t.threads,
                "precision": precisions, "acting": _acting_kind(acting)}
     log.info("acting: %s", runtime["acting"])
-    write_text_atomic(json.dumps(runtime, indent=2) + "\n", run_dir / "info.json")
+    record_launch(run_dir, runtime, resume=bool(cfg.resume), overrides=(hydra or {}).get("overrides"))
     lookahead = make_lookahead(cfg, acting, val_env)
     loss = VLearningLoss(
         value_network, discount_of(cfg), labels=a.labels, loss_function=a.loss, timeouts=a.timeout_labels

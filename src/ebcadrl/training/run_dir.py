@@ -16,9 +16,11 @@ once the contract has been checked: a refused command changes neither ``config.y
 
 from __future__ import annotations
 
+import json
 import logging
 import shutil
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +28,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from ebcadrl.config import Config, flatten
 from ebcadrl.training.checkpoint import write_text_atomic
+
+INFO_FILE = "info.json"  # every launch's machine and runtime choices, oldest first
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +57,7 @@ RESUME_GROWING = ("algo.episodes",)
 # Command switches: not part of the run, recorded as false in config.yaml.
 SWITCHES = ("resume", "overwrite")
 # What a training run writes into its dir; overwrite=true removes exactly these.
-RUN_ARTEFACTS = ("config.yaml", "info.json", "wandb_run_id.txt", ".hydra", "checkpoints", "metrics", "eval",
+RUN_ARTEFACTS = ("config.yaml", INFO_FILE, "wandb_run_id.txt", ".hydra", "checkpoints", "metrics", "eval",
                  "wandb", "csv", "tensorboard")
 
 
@@ -192,3 +196,27 @@ def record_run(requested: DictConfig, run_dir: Path, hydra_cfg: DictConfig | Non
     for name, node in files.items():  # each one missing: a launch killed while writing the record
         if not (record / name).is_file():
             write_text_atomic(OmegaConf.to_yaml(node), record / name)
+
+
+def record_launch(run_dir: Path, runtime: Mapping[str, Any], *, resume: bool,
+                  overrides: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """Append this launch (UTC start, ``resume``, the command's ``overrides`` and ``runtime``: CPU,
+    device, threads, chosen precisions) to ``<run_dir>/info.json``'s ``launches``, atomically; returns
+    them. A run resumed on another machine thus keeps where each part of it ran: the first launch is
+    where the run started. An ``info.json`` of the older single-launch form becomes the first launch."""
+    path = run_dir / INFO_FILE
+    launches: list[dict[str, Any]] = []
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text())
+        except ValueError:
+            log.warning("%s is not JSON: its launches are lost, recording this one", path)
+            old = {}
+        if isinstance(old, dict):
+            launches = list(old["launches"]) if "launches" in old else [old] if old else []
+    launch = {"started": datetime.now(timezone.utc).isoformat(timespec="seconds"), "resume": resume}
+    if overrides is not None:
+        launch["overrides"] = list(overrides)
+    launches.append({**launch, **runtime})
+    write_text_atomic(json.dumps({"launches": launches}, indent=2) + "\n", path)
+    return launches
