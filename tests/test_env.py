@@ -13,7 +13,7 @@ from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
 from ebcadrl.sim.env import CrowdNavEnv, EnvConfig, OrcaConfig
 from ebcadrl.sim.reward import Outcome, RewardConfig
-from ebcadrl.sim.transition import score_observation_moves
+from observation_moves import score_observation_moves
 
 
 def make_env(

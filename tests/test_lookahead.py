@@ -19,7 +19,7 @@ from ebcadrl.policy.lookahead import OneStepLookahead
 from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import EntitiesConfig, EntityType, EntityTypeConfig
 from ebcadrl.sim.reward import Outcome, RewardConfig, RewardFunction
-from ebcadrl.sim.transition import score_observation_moves
+from observation_moves import score_observation_moves
 
 DT = 0.25
 T_MAX = 35.0

@@ -102,39 +102,6 @@ def score_robot_moves(
     return MoveResult(next_robot, d_by_type, goal_distance, outcome)
 
 
-def score_observation_moves(
-    reward_fn: RewardFunction,
-    obs: TensorDictBase,
-    robot_velocity: Tensor,
-    *,
-    time_step: float,
-    entity_next_position: Tensor | None = None,
-) -> MoveResult:
-    """``score_robot_moves`` for an env observation ``obs`` (batch ``[...]``, ``CrowdNavEnv`` keys,
-    its walls included where it has them).
-
-    ``robot_velocity`` ``[..., A, 2]`` m/s; the entities move to ``entity_next_position`` (default:
-    the observation's oracle preview ``("entities", "next_position")``).
-    """
-    robot, crowd = obs["robot"], obs["entities"]
-    return score_robot_moves(
-        reward_fn,
-        robot_position=robot["position"],
-        robot_velocity=robot_velocity,
-        robot_goal=robot["goal"],
-        robot_radius=robot["radius"],
-        entity_position=crowd["position"],
-        entity_next_position=crowd["next_position"] if entity_next_position is None else entity_next_position,
-        entity_radius=crowd["radius"],
-        entity_type=crowd["type"],
-        present=crowd["present"],
-        time=obs["time"],
-        d_max=obs["d_max"],
-        time_step=time_step,
-        **observation_walls(obs),
-    )
-
-
 def observation_walls(obs: TensorDictBase) -> dict[str, Tensor]:
     """``score_robot_moves``' wall keywords from an observation (batch ``[...]``): ``wall_center``,
     ``wall_half_size`` ``[..., W, 2]``, ``wall_view`` ``[..., N]`` and, with the grid test,
