@@ -284,9 +284,10 @@ def test_an_unusable_out_is_refused_before_playing_and_a_failed_write_loses_no_r
 
     monkeypatch.setattr(evaluate_module, "write_results", disk_full)
     message = refusal("policy=orca", "episodes=2", "progress=false", f"out={tmp_path / 'out'}")
-    assert message.startswith("ebcadrl.evaluate: could not write the results (No space left on device: ")
+    assert message == (f"ebcadrl.evaluate: could not write {tmp_path / 'out' / 'episodes.csv'} (No space "
+                       "left on device); the results are printed above")
     printed = capsys.readouterr().out
-    assert "orca [ORCA robot] — test, 2 episodes:" in printed.splitlines()[0]  # the header first
+    assert printed.startswith("orca [ORCA robot] — test, 2 episodes: method orca; square_crossing")  # header
     assert "  SR " in printed and "env steps/s" in printed  # the results, printed before the write
 
 

@@ -1,4 +1,5 @@
-"""``python -m ebcadrl.render``: episode recording, frames, snapshot PNG, GIF and MP4, W&B video logging."""
+"""``python -m ebcadrl.render``: episode recording, frames, snapshot PNG, GIF and MP4, what it prints and
+how it refuses an output it cannot write, W&B video logging."""
 
 from __future__ import annotations
 
@@ -22,6 +23,8 @@ from ebcadrl.viz.episode import episode_from_steps, record_episode
 from ebcadrl.wandb_offline import offline_runs
 from programs import run_program
 from test_evaluate import TINY_OVERRIDES, make_tiny_run
+
+ORCA = ["policy=orca", *TINY_OVERRIDES]
 
 SHORT = ["env.time_limit=4.0", "reward.t_pref=2.0"]  # at most 16 steps: 17 frames
 SHORTER = ["env.time_limit=2.0", "reward.t_pref=1.0"]  # at most 9 frames
@@ -94,6 +97,52 @@ def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path, monkeypatch):
     finally:
         reader.close()
     assert len(frames) == expected and frames[0].shape == (FRAME_H, FRAME_W, 3)
+
+
+def refusal(*argv: str) -> str:
+    """The one line that ``ebcadrl-render`` refuses ``argv`` with (as ``ebcadrl-evaluate`` does)."""
+    with pytest.raises(SystemExit) as refused:
+        run_program(main, *argv)
+    message = str(refused.value.code)
+    assert message.startswith("ebcadrl.render: ") and "\n" not in message, message
+    return message
+
+
+def test_it_prints_a_header_then_the_outcome_then_the_files(tiny_run, tmp_path, capsys):
+    run_program(main, f"run={tiny_run}", "seed=3", "format=png", "snapshot_time=0", f"out={tmp_path}",
+                "device=cpu", "policy.precision=float32", *SHORTER)
+    header, outcome, wrote = capsys.readouterr().out.splitlines()
+    assert header == (f"eb_cadrl-run [run {tiny_run}, best.pt, episode 24] — test scene 3: method eb_cadrl; "
+                      "square_crossing 11 m, 1 adult, 1 bicycle, 1 child, 1 obstacle; 0.25 s steps, 2 s "
+                      "limit; cpu, 1 thread, float32")
+    assert re.fullmatch(r"eb_cadrl-run: test scene 3, (success|collision \(\w+\)|timeout) after [\d.]+ s, "
+                        r"\d+ frames", outcome), outcome
+    assert wrote == f"  wrote {tmp_path / 'test_scene3_t0.00.png'}"
+
+
+def test_an_out_that_cannot_hold_files_is_refused_before_the_episode_is_played(tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert refusal(*ORCA, f"out={a_file / 'x'}") == (
+        f"ebcadrl.render: out={a_file / 'x'}: {a_file} is a file, not a folder; choose another folder with "
+        "out=<folder>")
+    run = make_tiny_run(tmp_path / "run")
+    (run / "render").write_text("")  # where a run's files go without out=
+    assert refusal(f"run={run}") == (f"ebcadrl.render: out={run / 'render'}: {run / 'render'} is a file, "
+                                     "not a folder; choose another folder with out=<folder>")
+    assert capsys.readouterr().out == ""  # no header: refused before anything was played
+
+
+@pytest.mark.parametrize(("fmt", "name"), [
+    ("png", "test_scene0_t0.00.png"), ("gif", "test_scene0.gif"), ("mp4", "test_scene0.mp4"),
+])
+def test_a_failed_write_ends_with_one_line_after_the_outcome_is_printed(fmt, name, tmp_path, capsys):
+    (tmp_path / name).mkdir()  # a folder where the file goes; out= itself is a writable folder
+    assert refusal(*ORCA, *SHORTER, "seed=0", f"format={fmt}", "snapshot_time=0", f"out={tmp_path}") == (
+        f"ebcadrl.render: could not write {tmp_path / name} (Is a directory); the results are printed above")
+    header, outcome = capsys.readouterr().out.splitlines()
+    assert header.startswith("orca [ORCA robot] — test scene 0: method orca; square_crossing 11 m")
+    assert outcome.startswith("orca: test scene 0, ")
 
 
 def test_a_multirun_renders_each_scene_in_one_format(tmp_path):

@@ -59,7 +59,7 @@ from ebcadrl.runtime import configure_torch, cpu_model, resolve_device
 from ebcadrl.training.builders import discount_of, make_env, resolve_precisions
 from ebcadrl.training.episodes import evaluate_policy
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger, read_run_id
-from ebcadrl.training.output_location import output_location_problem
+from ebcadrl.training.output_location import check_output_location, results_printed_above
 from ebcadrl.training.policy_sources import (
     Policy,
     PolicySource,
@@ -69,7 +69,7 @@ from ebcadrl.training.policy_sources import (
     resolve_source,
     source_options,
 )
-from ebcadrl.training.run_summary import scene_line
+from ebcadrl.training.run_summary import play_header, play_title
 from ebcadrl.training.sweeps import run_job
 from ebcadrl.training.wandb_run import TABLE_SUFFIX, log_csv_table, run_identity
 from ebcadrl.wandb_offline import read_offline_run
@@ -243,8 +243,8 @@ def evaluate(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Seque
     for key in ("episodes", "batch"):
         if dcfg[key] is not None and dcfg[key] < 1:
             raise ValueError(f"{key}={dcfg[key]}: must be >= 1")
-    if dcfg.out is not None and (problem := output_location_problem(dcfg.out, create=False)) is not None:
-        raise ValueError(f"out={dcfg.out}: {problem}; choose another folder with out=<folder>")
+    if dcfg.out is not None:
+        check_output_location(dcfg.out, "out", create=False)
     overrides = config_overrides(task_overrides, EvaluateConfig)
     source = resolve_source(source_options(dcfg, choices), overrides)
     cfg = source.cfg
@@ -253,14 +253,13 @@ def evaluate(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Seque
     device = resolve_device(dcfg.device or cfg.trainer.device)
     configure_torch(cfg.trainer.threads, cfg.seed)
     precisions = resolve_precisions(cfg, device)
-    title = f"{source.name} [{source.describe()}] — {split}, {episodes} episodes"
-    print(f"{title}: {scene_line(cfg)}; batch {batch}, {device}, {cfg.trainer.threads} thread"
-          f"{'s' if cfg.trainer.threads > 1 else ''}, {cfg.policy.precision}", flush=True)
+    what = f"{split}, {episodes} episodes"
+    print(play_header(source, what, device=str(device), batch=batch), flush=True)
     result = evaluate_source(source, split=split, episodes=episodes, batch=batch, device=device,
                              progress=dcfg.progress)
     s = result.summary
     # the results are printed before anything is written, so that a failed write loses none of them
-    print(format_summary(s, title))
+    print(format_summary(s, play_title(source, what)))
     print(f"  wall {s['wall_s']:.1f} s, {int(s['env_steps'])} env steps, "
           f"{s['env_steps_per_s']:.0f} env steps/s (batch {batch}, {device}"
           f"{f'; value network {result.acting}' if result.acting else ''})", flush=True)
@@ -269,12 +268,9 @@ def evaluate(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Seque
             "batch": batch, "device": str(device), "cpu": cpu_model(),
             "precision": precisions["policy.precision"], "acting": result.acting,
             "overrides": list(overrides)}
-    try:
+    with results_printed_above(dcfg.out):
         out_dir = output_dir(source, split, overrides, dcfg.out, episodes, dcfg.checkpoint)
         write_results(result, out_dir, info)
-    except OSError as err:
-        raise ValueError(f"could not write the results ({err.strerror}: {err.filename}); they are printed "
-                         "above") from None
     print(f"  wrote {out_dir}/episodes.csv, metrics.json")
     if dcfg.log:
         log_results(source, result, source.run_dir or out_dir.parent.parent)

@@ -9,6 +9,11 @@ with optional ``checkpoint=best|last|<path>``, ``checkpoint=<path> +experiment=<
 else ``outputs/render/<name>``); ``device=``. Other overrides configure the played policy's config
 (``entities.child.count=[3,3]``); ``--help``, ``--cfg job`` and ``-m`` (``-m seed=0,1,2``) work.
 
+It prints a header line (the policy source, its method, the scene, device, threads, precision) and the
+episode's outcome before writing anything: an ``out`` that cannot hold files (below a file, not
+writable) is refused before the episode is played, and a write that fails anyway ends with one line
+naming the file, the outcome printed above.
+
 The recording, drawing and video writing are the library package ``ebcadrl.viz``.
 """
 
@@ -27,6 +32,7 @@ from ebcadrl.config import CONF_DIR
 from ebcadrl.metric_labels import method_label
 from ebcadrl.runtime import configure_torch, resolve_device
 from ebcadrl.training.builders import make_env, resolve_precisions
+from ebcadrl.training.output_location import check_output_location, results_printed_above
 from ebcadrl.training.policy_sources import (
     SourceConfig,
     config_overrides,
@@ -34,6 +40,7 @@ from ebcadrl.training.policy_sources import (
     resolve_source,
     source_options,
 )
+from ebcadrl.training.run_summary import play_header
 from ebcadrl.training.sweeps import run_job
 from ebcadrl.viz.drawing import render_frames, save_snapshot
 from ebcadrl.viz.episode import record_episode
@@ -84,40 +91,42 @@ def render(dcfg: DictConfig, choices: Mapping[str, Any], task_overrides: Sequenc
     overrides = config_overrides(task_overrides, RenderConfig, also=("seed",))  # seed: the scene here
     source = resolve_source(source_options(dcfg, choices), overrides)
     cfg = source.cfg
-    configure_torch(cfg.trainer.threads, cfg.seed)
-    device = resolve_device(dcfg.device or cfg.trainer.device)
-    resolve_precisions(cfg, device)
-    env = make_env(cfg, split=split, num_envs=1, device=device, action_mode=source.action_mode)
-    episode = record_episode(env, source.make_policy(env), scene)
-    fps = dcfg.fps if dcfg.fps is not None else 1.0 / cfg.env.time_step
-    t = dcfg.snapshot_time
-    if t is None:
-        t = min(DEFAULT_SNAPSHOT_T, float(episode.time[-1]))
     if dcfg.out:
         out = Path(dcfg.out)
     elif source.run_dir is not None:
         out = source.run_dir / "render"
     else:
         out = Path("outputs") / "render" / source.name
+    check_output_location(out, "out", create=False)
+    configure_torch(cfg.trainer.threads, cfg.seed)
+    device = resolve_device(dcfg.device or cfg.trainer.device)
+    resolve_precisions(cfg, device)
+    print(play_header(source, f"{split} scene {scene}", device=str(device)), flush=True)
+    env = make_env(cfg, split=split, num_envs=1, device=device, action_mode=source.action_mode)
+    episode = record_episode(env, source.make_policy(env), scene)
+    print(f"{source.name}: {split} scene {scene}, {episode.outcome}"
+          + (f" ({episode.collided_type})" if episode.collided_type else "")
+          + f" after {episode.time[-1]:.2f} s, {episode.num_frames} frames", flush=True)
+    fps = dcfg.fps if dcfg.fps is not None else 1.0 / cfg.env.time_step
+    t = dcfg.snapshot_time
+    if t is None:
+        t = min(DEFAULT_SNAPSHOT_T, float(episode.time[-1]))
     stem = f"{split}_scene{scene}"
     label = method_label(cfg.method)
     wanted = FORMATS if fmt == "all" else (fmt,)
+    frames = render_frames(episode, label=label) if "gif" in wanted or "mp4" in wanted else []
+    writers = {
+        "png": (f"{stem}_t{episode.time[episode.frame_at(t)]:.2f}.png",
+                lambda path: save_snapshot(episode, t, path, label=label)),
+        "gif": (f"{stem}.gif", lambda path: write_gif(frames, path, fps)),
+        "mp4": (f"{stem}.mp4", lambda path: write_mp4(frames, path, fps)),
+    }
     written = []
-    if "png" in wanted:
-        png = out / f"{stem}_t{episode.time[episode.frame_at(t)]:.2f}.png"
-        written.append(save_snapshot(episode, t, png, label=label))
-    if "gif" in wanted or "mp4" in wanted:
-        frames = render_frames(episode, label=label)
-        out.mkdir(parents=True, exist_ok=True)
-        if "gif" in wanted:
-            written.append(write_gif(frames, out / f"{stem}.gif", fps))
-        if "mp4" in wanted:
-            written.append(write_mp4(frames, out / f"{stem}.mp4", fps))
-    print(f"{source.name}: {split} scene {scene}, {episode.outcome}"
-          + (f" ({episode.collided_type})" if episode.collided_type else "")
-          + f" after {episode.time[-1]:.2f} s, {episode.num_frames} frames")
-    for p in written:
-        print(f"  wrote {p}")
+    for name, write in (writers[f] for f in wanted):
+        with results_printed_above(out / name):
+            out.mkdir(parents=True, exist_ok=True)
+            written.append(write(out / name))
+        print(f"  wrote {written[-1]}", flush=True)
     return written
 
 

@@ -1,6 +1,7 @@
 """What a training run says first and last: a header (run dir, method and presets, scene, phases with
 their sizes, device, threads, precision) and a footer (where its results are, and how to upload an
-offline W&B run)."""
+offline W&B run); and the line the programs that play a policy (``ebcadrl.evaluate``,
+``ebcadrl.render``) start with."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import Any
 
 from ebcadrl.config import Config
 from ebcadrl.sim.entities import TYPE_NAMES
+from ebcadrl.training.policy_sources import PolicySource
 
 
 def _count(count: list[int]) -> str:
@@ -22,6 +24,10 @@ def _presets(choices: Mapping[str, Any]) -> str:
     picked = [f"{group}={value}" for group, value in choices.items()
               if group in ("experiment", "recipe", "study") and value]
     return ", ".join(picked) or "none"
+
+
+def _threads(n: int) -> str:
+    return f"{n} thread{'s' if n > 1 else ''}"
 
 
 def scene_line(cfg: Config) -> str:
@@ -49,9 +55,25 @@ def run_header(cfg: Config, run_dir: Path, *, device: str,
         f"method: {cfg.method} (presets: {_presets(choices or {})}), seed {cfg.seed}",
         f"scene: {scene}",
         f"phases: imitation {a.il_episodes} demonstrations × {a.il_epochs} epochs; {rl}; {evaluation}",
-        f"device: {device}, {t.threads} thread{'s' if t.threads > 1 else ''}; precision: acting "
+        f"device: {device}, {_threads(t.threads)}; precision: acting "
         f"{cfg.policy.precision}, updates {cfg.algo.precision}",
     ]
+
+
+def play_title(source: PolicySource, what: str) -> str:
+    """``<name> [<source>] — <what>``: the policy a program plays and on what (``what``: ``test, 1000
+    episodes``; ``test scene 3``)."""
+    return f"{source.name} [{source.describe()}] — {what}"
+
+
+def play_header(source: PolicySource, what: str, *, device: str, batch: int | None = None) -> str:
+    """The line a program that plays a policy starts with, once ``auto`` precisions are resolved:
+    ``play_title``, the method, the scene (``scene_line``), the envs stepped together (``batch``, when
+    given), the device, the threads and the acting precision."""
+    cfg = source.cfg
+    batched = f"batch {batch}, " if batch is not None else ""
+    return (f"{play_title(source, what)}: method {cfg.method}; {scene_line(cfg)}; {batched}{device}, "
+            f"{_threads(cfg.trainer.threads)}, {cfg.policy.precision}")
 
 
 def run_footer(run_dir: Path) -> list[str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -13,15 +14,21 @@ def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Pat
     import imageio.v3 as iio
 
     path = Path(path)
-    iio.imwrite(path, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
+    # encoded in memory: imageio writing to a path it cannot open prints a second traceback on its way out
+    gif = iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
+    path.write_bytes(gif)
     return path
 
 
 def write_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Path:
-    """An H.264 MP4 (yuv420p) of ``frames`` via imageio-ffmpeg's bundled ffmpeg binary."""
+    """An H.264 MP4 (yuv420p) of ``frames`` via imageio-ffmpeg's bundled ffmpeg binary; ``OSError`` naming
+    ``path`` when it cannot be written."""
     import imageio_ffmpeg
 
     path = Path(path)
+    # opened here first: ffmpeg's own failure reaches us as a broken pipe, or not at all (imageio-ffmpeg
+    # does not check its exit status)
+    path.write_bytes(b"")
     h, w = frames[0].shape[:2]
     writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
                                          macro_block_size=16, quality=7, ffmpeg_log_level="error")
@@ -31,4 +38,6 @@ def write_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Pat
             writer.send(np.ascontiguousarray(frame))
     finally:
         writer.close()
+    if path.stat().st_size == 0:
+        raise OSError(errno.EIO, "ffmpeg wrote no video", str(path))
     return path
