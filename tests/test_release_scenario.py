@@ -230,7 +230,7 @@ def test_bad_release_keys_name_the_key():
                           ("env.scenario.spawn_apart=none", "scenario.spawn_apart"),
                           ("env.orca.preferred_velocity=fast", "env.orca.preferred_velocity"),
                           ("env.reward_clock=middle", "env.reward_clock"),
-                          ("env.d_max=0", "env.d_max")):
+                          ("env.proximity_scale=0", "env.proximity_scale")):
         cfg = _release(override, "env.num_envs=1")
         with pytest.raises(ValueError, match=key):
             CrowdNavEnv(cfg.env, cfg.entities, cfg.reward, split="test")

@@ -68,10 +68,11 @@ class EnvConfig:
     robot_visible: bool = False
     danger_distance: float = 0.3
     scene_seed: int = 0  # seeds the fixed val/test scenes (the train stream follows the run seed)
-    # The release's world (docs/design.md §11); the defaults are the paper's. d_max: R_prox's scale, m
-    # (null: the robot's start-to-goal distance); reward_clock: the time the timeout test and R_time
-    # read (end | start of the step); success_proximity: success pays R_prox + R_time.
-    d_max: float | None = None
+    # The release's world (docs/design.md §11); the defaults are the paper's. proximity_scale: R_prox's
+    # scale d_max in R_prox = 1 − d_g/d_max, m (null: each scene's start-to-goal distance, the paper's;
+    # it is the observation's "d_max"); reward_clock: the time the timeout test and R_time read (end |
+    # start of the step); success_proximity: success pays R_prox + R_time.
+    proximity_scale: float | None = None
     reward_clock: str = "end"
     success_proximity: bool = False
     scenes: str | None = None  # a JSON scene file (sim/scene_file.py) played instead of sampled scenes
@@ -108,8 +109,9 @@ def validate_env(cfg: EnvConfig, prefix: str = "env") -> None:
     if o.preferred_velocity not in PREFERRED_VELOCITIES:
         raise ValueError(f"{prefix}.orca.preferred_velocity must be one of {list(PREFERRED_VELOCITIES)}, "
                          f"got {o.preferred_velocity!r}")
-    if cfg.d_max is not None and not (math.isfinite(float(cfg.d_max)) and float(cfg.d_max) > 0):
-        raise ValueError(f"{prefix}.d_max must be positive (or null), got {cfg.d_max}")
+    scale = cfg.proximity_scale
+    if scale is not None and not (math.isfinite(float(scale)) and float(scale) > 0):
+        raise ValueError(f"{prefix}.proximity_scale must be positive (or null), got {scale}")
     if cfg.reward_clock not in REWARD_CLOCKS:
         raise ValueError(f"{prefix}.reward_clock must be one of {list(REWARD_CLOCKS)}, "
                          f"got {cfg.reward_clock!r}")
@@ -425,9 +427,10 @@ class CrowdNavEnv(EnvBase):
         return state, obstacles
 
     def _d_max(self, scene: TensorDict) -> torch.Tensor:
-        """R_prox's scale per scene ``[b]``, m: ``env.d_max``, else the start-to-goal distance."""
-        if self.cfg.d_max is not None:
-            return torch.full(scene.batch_size, float(self.cfg.d_max), device=self.device)
+        """R_prox's scale d_max per scene ``[b]``, m: ``env.proximity_scale``, else the start-to-goal
+        distance."""
+        if self.cfg.proximity_scale is not None:
+            return torch.full(scene.batch_size, float(self.cfg.proximity_scale), device=self.device)
         return torch.linalg.vector_norm(scene["robot_goal"] - scene["robot_position"], dim=-1)
 
     def _observation(self, s: TensorDict) -> TensorDict:

@@ -4,7 +4,7 @@
 defaults:
   - square_crossing
   - _self_
-d_max: 10.0  # reward.max_goal_distance: R_prox = 1 - d_g / 10
+proximity_scale: 10.0  # the release's constant d_max: R_prox = 1 - d_g / 10
 reward_clock: start  # timeout and R_time read global_time, the step's start
 success_proximity: true  # success pays 1 - d_g/10 + R_time
 scenario:
