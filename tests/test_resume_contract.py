@@ -16,6 +16,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from ebcadrl.compose import load_run_config
 from ebcadrl.config import CONF_DIR, MAX_SEED, check_presets, register_configs, to_objects, validate_config
 from ebcadrl.runtime import resolve_device
 from ebcadrl.sim.scenarios import SPLIT_OFFSETS
@@ -107,6 +108,19 @@ def test_resume_may_change_only_how_the_run_executes(tmp_path):
             prepare_run_dir(compose_dcfg(*TINY, "resume=true", "algo.episodes=40", change), run_dir)
     with pytest.raises(RunDirError, match="method: recorded 'eb_cadrl', requested 'sarl'"):
         prepare_run_dir(compose_dcfg(*TINY, "method=sarl", "resume=true", "algo.episodes=40"), run_dir)
+
+
+def test_a_run_recorded_before_a_key_was_renamed_still_resumes_and_loads(tmp_path):
+    """config.yaml of a run recorded with ``env.d_max`` (renamed ``env.proximity_scale``) is read with the
+    new name: resume=true sees no change, evaluate/render's loader keeps its value."""
+    record_run(compose_dcfg(*TINY, "env.proximity_scale=10"), tmp_path, None)
+    text = (tmp_path / "config.yaml").read_text()
+    assert "  proximity_scale: 10.0\n" in text
+    (tmp_path / "config.yaml").write_text(text.replace("  proximity_scale: 10.0\n", "  d_max: 10.0\n"))
+    assert prepare_run_dir(compose_dcfg(*TINY, "env.proximity_scale=10", "resume=true"), tmp_path) is None
+    with pytest.raises(RunDirError, match="env.proximity_scale: recorded 10.0, requested None"):
+        prepare_run_dir(compose_dcfg(*TINY, "resume=true"), tmp_path)
+    assert load_run_config(tmp_path, []).env.proximity_scale == 10.0
 
 
 def test_info_json_keeps_every_launch(tmp_path):

@@ -15,7 +15,14 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
-from ebcadrl.config import CONF_DIR, Config, check_known_keys, check_presets, register_configs
+from ebcadrl.config import (
+    CONF_DIR,
+    Config,
+    check_known_keys,
+    check_presets,
+    read_recorded_config,
+    register_configs,
+)
 
 _MISSING = object()
 
@@ -89,7 +96,7 @@ def load_run_config(run_dir: Path, overrides: Sequence[str]) -> DictConfig:
     register_configs()
     schema = OmegaConf.structured(Config)
     try:
-        dcfg = OmegaConf.merge(schema, OmegaConf.load(path))
+        dcfg = read_recorded_config(path)
     except Exception as err:  # OmegaConf raises several error types; name the file in all of them
         raise ValueError(f"run={run_dir}: config.yaml does not fit the config schema: {err}") from err
     dcfg = apply_overrides(dcfg, overrides)

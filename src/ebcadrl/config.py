@@ -267,6 +267,26 @@ def short_dirname(name: str) -> str:
     return f"{name[: MAX_DIRNAME - 9]}~{hashlib.sha1(name.encode()).hexdigest()[:8]}"
 
 
+# Config keys renamed since runs were recorded: old dotted key -> new one. A recorded config.yaml
+# (resume=true, evaluate run=, render run=) is read with its old keys moved to the new names.
+RENAMED_KEYS = {"env.d_max": "env.proximity_scale"}
+
+
+def read_recorded_config(path: Path) -> DictConfig:
+    """A run's recorded ``config.yaml`` on the schema: keys renamed since (``RENAMED_KEYS``) moved to
+    their new names, keys added since at their defaults; OmegaConf's error where it does not fit."""
+    recorded = OmegaConf.load(path)
+    for old, new in RENAMED_KEYS.items():
+        parent, leaf = old.rsplit(".", 1)
+        node = OmegaConf.select(recorded, parent)
+        if isinstance(node, DictConfig) and leaf in node:
+            value = node[leaf]
+            with open_dict(node):
+                del node[leaf]
+            OmegaConf.update(recorded, new, value, force_add=True)
+    return OmegaConf.merge(OmegaConf.structured(Config), recorded)
+
+
 def register_configs() -> None:
     """Register the schema under the name ``config_schema`` and the ``short_dirname`` resolver that
     ``conf/config.yaml`` names sweep dirs with (idempotent)."""

@@ -26,7 +26,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from ebcadrl.config import Config, flatten
+from ebcadrl.config import flatten, read_recorded_config
 from ebcadrl.training.checkpoint import write_text_atomic
 
 INFO_FILE = "info.json"  # every launch's machine and runtime choices, oldest first
@@ -87,7 +87,7 @@ def recorded_config(run_dir: Path) -> DictConfig:
         raise RunDirError(f"{run_dir} holds a run but no config.yaml to check resume=true against: restore "
                           "it, or pass overwrite=true to discard the run")
     try:
-        return OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(path))
+        return read_recorded_config(path)
     except Exception as err:  # OmegaConf raises several error types; name the file in all of them
         raise RunDirError(f"{path} does not fit the config schema ({err}); pass overwrite=true to discard "
                           "the run") from None
