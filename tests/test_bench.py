@@ -27,7 +27,7 @@ from ebcadrl.bench.train import schedule_epsilons, train_config, whole_run_recor
 from ebcadrl.config import Config
 from ebcadrl.models import SARL
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
-from ebcadrl.runtime import bfloat16_unsupported
+from ebcadrl.runtime import bfloat16_unsupported, cpu_model
 
 FIELDS = ("name", "batch", "value", "unit", "device", "precision")
 UNITS = {
@@ -77,7 +77,10 @@ def test_sim_quick_as_module(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert "orca_agent_steps_per_s" in proc.stdout and "RVO2 (same run)" in proc.stdout
+    # a header naming the sections, the CPU and the threads; the records' file at the end
+    assert proc.stdout.startswith(f"ebcadrl.bench sim: {cpu_model()}, 1 thread; records to {out}\n")
     records = json.loads(out.read_text())
+    assert proc.stdout.splitlines()[-1] == f"wrote {out} ({len(records)} records)"
     # RVO2 itself, timed in the same run (pyrvo comes with the bench extra that `make setup` installs)
     (rvo2,) = [r for r in records if r["name"] == "rvo2_agent_steps_per_s"]
     assert "missing" not in rvo2 and math.isfinite(rvo2["value"]) and rvo2["value"] > 0

@@ -20,7 +20,7 @@ from ebcadrl.bench.options import PRECISIONS, SECTIONS, BenchOptions
 from ebcadrl.bench.output import add_serial_ratios, format_table
 from ebcadrl.bench.sim import run_sim
 from ebcadrl.bench.train import run_train
-from ebcadrl.runtime import choose_precision, resolve_device, tune_allocator
+from ebcadrl.runtime import choose_precision, cpu_model, resolve_device, tune_allocator
 from ebcadrl.training.checkpoint import write_text_atomic
 
 # seconds for `bench all` (by --quick): inside the 10 and 1 minutes it promises, with start-up to spare
@@ -159,17 +159,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not isinstance(kept, list):
             parser.error(f"--append: {args.json} does not hold a JSON list of records")
     deadline = None if opts.budget_s is None else time.perf_counter() + opts.budget_s
+    threads = f"{opts.threads} thread{'s' if opts.threads > 1 else ''}"
+    hardware = device_name if opts.device.type == "cuda" else cpu_model()
+    budget = "" if opts.budget_s is None else f"; budget {opts.budget_s:.0f} s"
+    records_to = "" if args.json is None else f"; records to {args.json}"
+    print(f"ebcadrl.bench {', '.join(sections)}: {hardware}, {threads}{budget}{records_to}", flush=True)
     try:
         for k, section in enumerate(sections):
             new = RUNNERS[section](replace(opts, deadline=section_deadline(sections[k:], deadline)))
             records += new
             add_serial_ratios(records)
-            print(format_table(f"\n== {section} ({device_name}, {opts.threads} thread"
-                               f"{'s' if opts.threads > 1 else ''}) ==", new), flush=True)
+            print(format_table(f"\n== {section} ({device_name}, {threads}) ==", new), flush=True)
             if args.json is not None:  # after every section, so a long run keeps what it measured
                 write_text_atomic(json.dumps(kept + records, indent=2, allow_nan=True), args.json)
     finally:
         torch.set_num_threads(old_threads)
+    if args.json is not None:
+        print(f"\nwrote {args.json} ({len(kept + records)} records)")
     return 0
 
 
