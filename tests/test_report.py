@@ -11,13 +11,16 @@ import pytest
 from omegaconf import OmegaConf
 from PIL import Image
 
+from ebcadrl.compose import compose_config
 from ebcadrl.config import Config
 from ebcadrl.metrics import EpisodeRecord, summarize, write_episodes_csv
 from ebcadrl.report.build import build_report
 from ebcadrl.report.cli import main
 from ebcadrl.report.runs import find_runs
+from ebcadrl.report.worlds import PAPER, RELEASE, run_world
 from ebcadrl.sim.entities import TYPE_NAMES
 
+REPO = Path(__file__).resolve().parents[1]
 PAPER_ROWS = ["SR", "CR", "CR(A)", "CR(B)", "CR(C)", "CR(O)", "Time", "DD(A)", "DD(B)", "DD(C)"]
 
 
@@ -43,18 +46,25 @@ def fake_records(n: int, p_success: float, p_collision: float,
 
 
 def fake_run(path: Path, method: str, *, seed: int = 0, p_success: float = 0.6, p_collision: float = 0.2,
-             train_csv: bool = False, overrides: dict | None = None, episodes: int = 60) -> Path:
-    """A finished run folder: config.yaml, metrics/val.csv, eval/test/{episodes.csv,metrics.json}."""
+             train_csv: bool = False, overrides: dict | None = None, choices: tuple[str, ...] = (),
+             episodes: int = 60) -> Path:
+    """A finished run folder: config.yaml, metrics/val.csv, eval/test/{episodes.csv,metrics.json}.
+    choices: config-group choices (``env=release``) composed into the config and, with ``overrides``,
+    recorded in ``.hydra/overrides.yaml`` as training records them."""
     rng = np.random.default_rng(seed + 100 * len(method))
     dcfg = OmegaConf.structured(Config)
     dcfg.method, dcfg.seed = method, seed
+    if choices:
+        composed = compose_config(list(choices))
+        for group in {c.partition("=")[0] for c in choices}:
+            dcfg[group] = composed[group]
     for key, value in (overrides or {}).items():
         OmegaConf.update(dcfg, key, value)
     path.mkdir(parents=True)
     OmegaConf.save(dcfg, path / "config.yaml")
     if overrides is not None:
         (path / ".hydra").mkdir()
-        OmegaConf.save(OmegaConf.create([f"+experiment={method}", f"seed={seed}",
+        OmegaConf.save(OmegaConf.create([f"+experiment={method}", f"seed={seed}", *choices,
                                          *(f"{k}={v}" for k, v in overrides.items())]),
                        path / ".hydra" / "overrides.yaml")
     (path / "metrics").mkdir()
@@ -132,6 +142,9 @@ def test_report_on_two_methods(tmp_path):
     assert not (out / "sweep.md").exists()  # nothing swept
     page = report.read_text()
     assert "![curves](curves.png)" in page and "metrics/train.csv" in page
+    paper = "World: the paper's disc scene (`env=square_crossing entities=paper`)."  # the default
+    assert all(paper in (out / f).read_text() for f in ("table1.md", "ablation.md", "report.md"))
+    assert "World: the paper's disc scene (env=square" in tex
 
 
 def test_seeds_are_pooled_and_sweeps_tabulated(tmp_path):
@@ -157,6 +170,57 @@ def test_seeds_are_pooled_and_sweeps_tabulated(tmp_path):
         sweep = list(csv.DictReader(f))
     assert {float(r["reward.collision.child"]) for r in sweep} == {-1.0, -4.0}
     assert all(float(r["WS_lo"]) <= float(r["WS"]) <= float(r["WS_hi"]) for r in sweep)
+
+
+def test_runs_of_two_worlds_are_labelled_and_never_pooled(tmp_path):
+    root = tmp_path / "runs"
+    fake_run(root / "paper", "eb_cadrl", p_success=0.8, p_collision=0.1, episodes=40)  # no overrides file
+    for seed in (0, 1):
+        fake_run(root / f"release{seed}", "eb_cadrl", seed=seed, p_success=0.3, p_collision=0.5, episodes=30,
+                 overrides={}, choices=RELEASE.choices)
+    fake_run(root / "gp", "sarl_gp", episodes=20, overrides={}, choices=RELEASE.choices)
+    out = tmp_path / "report"
+    build_report([root], out)
+    table = (out / "table1.md").read_text()
+    header, rows = md_table(table)
+    assert header == ["Metric", "EB-CADRL (paper world)", "SARL-GP (release world)",
+                      "EB-CADRL (release world)"]  # the paper's world first, each in the paper's order
+    assert "EB-CADRL (paper world): 40 episodes, 1 seed;" in table
+    assert "EB-CADRL (release world): 60 episodes, 2 seeds" in table
+    paper = json.loads((root / "paper" / "eval" / "test" / "metrics.json").read_text())
+    assert rows["SR"][0].replace("*", "").startswith(f"{paper['SR']:.3f} [")  # nothing of the release runs
+    assert "Worlds: paper world — the paper's disc scene" in table
+    assert "release world — the release scene" in table and "never pooled" in table
+    _, a_rows = md_table((out / "ablation.md").read_text())
+    assert list(a_rows) == header[1:]
+    with (out / "table1.csv").open() as f:
+        assert {(r["group"], r["world"]) for r in csv.DictReader(f)} == {
+            ("EB-CADRL (paper world)", "paper world"), ("EB-CADRL (release world)", "release world"),
+            ("SARL-GP (release world)", "release world")}
+    assert not (out / "sweep.md").exists()  # the world is no swept parameter
+
+    build_report([root / "release0", root / "release1"], out)  # one world: no tags, its own line
+    header, _ = md_table((out / "table1.md").read_text())
+    assert header == ["Metric", "EB-CADRL"]
+    assert ("World: the release scene (the authors' released code's world, with walls) "
+            "(`env=release entities=release`).") in (out / "report.md").read_text()
+
+
+def test_a_world_of_neither_preset_pair_is_named_by_its_difference():
+    release = OmegaConf.to_container(compose_config(["env=release"]))  # the paper's discs in the walls
+    world = run_world(release)
+    assert world.name == "release world with entities.obstacle.count=[3, 3]" and world not in (PAPER, RELEASE)
+    assert run_world(OmegaConf.to_container(compose_config(list(RELEASE.choices)))) == RELEASE
+    assert run_world({"env": {"scenario": {"walls": {"count": 0}}}}) == PAPER  # keys it lacks: the paper's
+
+
+@pytest.mark.parametrize("folder", ["runs", "reference"])
+def test_the_committed_table1_runs_are_in_the_papers_world(folder):
+    configs = sorted((REPO / "experiments" / "table1" / folder).rglob("config.yaml"))
+    configs = [c for c in configs if c.parent.name != ".hydra"]
+    assert configs
+    for path in configs:
+        assert run_world(OmegaConf.to_container(OmegaConf.load(path))) == PAPER, path
 
 
 def test_runs_without_test_results_still_plot_validation(tmp_path):

@@ -2,10 +2,12 @@
 
 A *run* is a folder with ``config.yaml`` and ``eval/test/metrics.json`` and/or ``metrics/val.csv`` (what
 ``ebcadrl.train`` and ``ebcadrl.evaluate`` write); other folders given are searched recursively. Runs are
-grouped by ``method`` (from ``config.yaml``) and, within a method, by the swept parameters (read from
-``.hydra/overrides.yaml`` when every run of the method has one, else by diffing the configs; ``seed``
-is never a swept parameter). The runs of one group are seeds: their per-episode test records are
-pooled for the tables and intervals, and the spread across seeds is reported beside them.
+grouped by world (the paper's disc scene or the release scene, ``env=release entities=release``, told
+from ``config.yaml``; the tables say which, and runs of two worlds are never pooled), by ``method`` and,
+within a method and world, by the swept parameters (read from ``.hydra/overrides.yaml`` when every such
+run has one, else by diffing the configs; ``seed`` is never a swept parameter). The runs of one group
+are seeds: their per-episode test records are pooled for the tables and intervals, and the spread
+across seeds is reported beside them.
 
 Written to ``--out`` (default ``<dir>/report`` for one folder, else ``outputs/report``):
 
@@ -18,7 +20,7 @@ Written to ``--out`` (default ``<dir>/report`` for one folder, else ``outputs/re
 * ``danger_distance.{png,pdf}`` — Figure 4: per-type density histograms of the test danger distances;
 * ``report.md`` — everything above on one page.
 
-One module per job: ``runs`` reads run folders, ``groups`` groups them into seeds of one setting and
-pools their test episodes, ``tables`` and ``figures`` write the outputs, ``build`` writes them all,
-``cli`` is the command line (``ebcadrl-report``).
+One module per job: ``runs`` reads run folders, ``worlds`` tells a run's world, ``groups`` groups runs
+into seeds of one setting and pools their test episodes, ``tables`` and ``figures`` write the outputs,
+``build`` writes them all, ``cli`` is the command line (``ebcadrl-report``).
 """

@@ -6,9 +6,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ebcadrl.report.figures import curves_figure, danger_figure, sweep_figures
-from ebcadrl.report.groups import make_groups
+from ebcadrl.report.groups import make_groups, worlds
 from ebcadrl.report.runs import find_runs, load_run
 from ebcadrl.report.tables import ablation_table, sweep_table, table1
+from ebcadrl.report.worlds import world_line
 
 
 def default_out(paths: Sequence[str | Path]) -> Path:
@@ -35,5 +36,6 @@ def build_report(paths: Sequence[str | Path], out: str | Path | None = None) -> 
                for g in groups for r in g.runs]
     sections.append("## Runs\n\n" + "\n".join(runs_md))
     report = out / "report.md"
-    report.write_text("# ebcadrl report\n\n" + "\n\n".join(s.strip() for s in sections) + "\n")
+    header = f"# ebcadrl report\n\n{world_line(worlds(groups))}\n\n"
+    report.write_text(header + "\n\n".join(s.strip() for s in sections) + "\n")
     return report

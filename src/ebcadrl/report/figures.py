@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from ebcadrl.metric_labels import CR_TYPES, SR, WS, method_label
-from ebcadrl.report.groups import Group, show_value, sweep_keys
+from ebcadrl.metric_labels import CR_TYPES, SR, WS
+from ebcadrl.report.groups import Group, sweep_keys
 
 CURVE_PANELS = (
     ("CR", "Collision rate", "CR (fraction of episodes)"),
@@ -171,9 +171,8 @@ def sweep_figures(groups: Sequence[Group], out: Path) -> list[Path]:
         if len({g.params[key] for g in members}) < 2:
             continue
         lines: dict[str, list[Group]] = {}
-        for g in members:
-            rest = ", ".join(f"{k}={show_value(v)}" for k, v in g.params.items() if k != key)
-            lines.setdefault(method_label(g.method) + (f" ({rest})" if rest else ""), []).append(g)
+        for g in members:  # one line per method, world and other parameters
+            lines.setdefault(g.describe(without=(key,)), []).append(g)
         fig = Figure(figsize=(13, 4.2), layout="constrained")
         axes = fig.subplots(1, len(panels))
         for (label, gs), c in zip(lines.items(), _colors(len(lines)), strict=True):

@@ -1,11 +1,11 @@
-"""Runs grouped by method and swept parameters (the runs of a group are its seeds), with their test
-episodes pooled."""
+"""Runs grouped by world, method and swept parameters (the runs of a group are its seeds), with their
+test episodes pooled; runs of two worlds are never pooled."""
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,6 +15,7 @@ import numpy as np
 from ebcadrl.metric_labels import METHOD_ORDER, method_label
 from ebcadrl.metrics import danger_distance_values, summarize
 from ebcadrl.report.runs import Run
+from ebcadrl.report.worlds import NAMED, World
 
 # Config keys that never make two runs different experiments.
 IGNORED_KEYS = ("seed", "resume", "logger.", "trainer.device", "trainer.threads", "trainer.num_workers",
@@ -37,28 +38,30 @@ def _ignored(key: str) -> bool:
     return any(key == k or (k.endswith(".") and key.startswith(k)) for k in IGNORED_KEYS)
 
 
-def _override_items(overrides: Sequence[str]) -> dict[str, str]:
+def _override_items(overrides: Sequence[str], world: World) -> dict[str, str]:
+    """Override key → value, less the ignored keys and the choices that select the run's world."""
     items = {}
     for o in overrides:
         key, sep, value = o.lstrip("+~").partition("=")
-        if sep and not _ignored(key):
+        if sep and not _ignored(key) and f"{key}={value}" not in world.choices:
             items[key] = value
     return items
 
 
 def swept_parameters(runs: Sequence[Run]) -> dict[Path, dict[str, Any]]:
-    """Per run, the parameters its method's runs were swept over (key → value), seeds excluded.
+    """Per run, the parameters its method's runs in its world were swept over (key → value), seeds
+    excluded.
 
-    Keys come from ``.hydra/overrides.yaml`` when every run of the method has one, else from the
-    configs that differ; values are the resolved config values where the key is a config leaf."""
+    Keys come from ``.hydra/overrides.yaml`` when every such run has one, else from the configs that
+    differ; values are the resolved config values where the key is a config leaf."""
     out: dict[Path, dict[str, Any]] = {r.path: {} for r in runs}
-    by_method: dict[str, list[Run]] = {}
+    partitions: dict[tuple[str, World], list[Run]] = {}
     for r in runs:
-        by_method.setdefault(r.method, []).append(r)
-    for group in by_method.values():
+        partitions.setdefault((r.method, r.world), []).append(r)
+    for group in partitions.values():
         flat = [flatten(r.config) for r in group]
         if all(r.overrides is not None for r in group):
-            items = [_override_items(r.overrides or []) for r in group]
+            items = [_override_items(r.overrides or [], r.world) for r in group]
             keys = sorted(set().union(*items))
             values = [{k: f.get(k, i.get(k)) for k in keys} for f, i in zip(flat, items, strict=True)]
         else:
@@ -72,24 +75,32 @@ def swept_parameters(runs: Sequence[Run]) -> dict[Path, dict[str, Any]]:
 
 @dataclass
 class Group:
-    """The runs (seeds) of one method at one setting of the swept parameters.
+    """The runs (seeds) of one method in one world at one setting of the swept parameters.
 
+    show_world: whether labels name the world (the report has runs of several worlds).
     pooled: summary of all seeds' test episodes together (intervals included), None without test data.
     per_seed: each run's test summary. danger: pooled test danger distances per type name (m)."""
 
     method: str
+    world: World
     params: dict[str, Any]
     runs: list[Run]
+    show_world: bool = False
     pooled: dict[str, float] | None = None
     per_seed: list[dict[str, float]] = field(default_factory=list)
     danger: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
-        if not self.params:
-            return method_label(self.method)
-        params = ", ".join(f"{k}={show_value(v)}" for k, v in self.params.items())
-        return f"{method_label(self.method)} ({params})"
+        return self.describe()
+
+    def describe(self, without: Iterable[str] = ()) -> str:
+        """The method's name, then in brackets the world (with ``show_world``) and the parameters other
+        than ``without``: "EB-CADRL (release world, reward.collision.child=-4.0)"."""
+        skip = set(without)
+        parts = [self.world.name] if self.show_world else []
+        parts += [f"{k}={show_value(v)}" for k, v in self.params.items() if k not in skip]
+        return f"{method_label(self.method)} ({', '.join(parts)})" if parts else method_label(self.method)
 
     @property
     def episodes(self) -> int:
@@ -144,16 +155,27 @@ def _sort_value(v: Any) -> tuple[int, Any]:
     return (0, v) if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, str(v))
 
 
+def _world_order(world: World) -> tuple[int, str]:
+    return (NAMED.index(world) if world in NAMED else len(NAMED), world.name)
+
+
 def make_groups(runs: Sequence[Run]) -> list[Group]:
-    """Runs grouped by method and swept parameters, in the paper's method order."""
+    """Runs grouped by world, method and swept parameters: the paper's world first, then the release
+    world, then any other, each in the paper's method order."""
     params = swept_parameters(runs)
+    several = len({r.world for r in runs}) > 1
     groups: dict[tuple, Group] = {}
     for r in runs:
-        key = (r.method, tuple((k, repr(v)) for k, v in sorted(params[r.path].items())))
-        groups.setdefault(key, Group(r.method, params[r.path], [])).runs.append(r)
-    ordered = sorted(groups.values(), key=lambda g: (_order(g.method),
+        key = (r.world, r.method, tuple((k, repr(v)) for k, v in sorted(params[r.path].items())))
+        groups.setdefault(key, Group(r.method, r.world, params[r.path], [], several)).runs.append(r)
+    ordered = sorted(groups.values(), key=lambda g: (_world_order(g.world), _order(g.method),
                                                      [_sort_value(v) for _, v in sorted(g.params.items())]))
     return [pool(g) for g in ordered]
+
+
+def worlds(groups: Sequence[Group]) -> list[World]:
+    """The worlds of the groups, in their order."""
+    return list(dict.fromkeys(g.world for g in groups))
 
 
 def sweep_keys(groups: Sequence[Group]) -> list[str]:

@@ -1,5 +1,5 @@
 """Run folders: which folders are runs, and what the report reads from one (config, test metrics and
-episodes, validation and training histories, Hydra overrides)."""
+episodes, validation and training histories, Hydra overrides, the world)."""
 
 from __future__ import annotations
 
@@ -15,12 +15,14 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from ebcadrl.metrics import EpisodeRecord, read_episodes_csv
+from ebcadrl.report.worlds import World, run_world
 
 
 @dataclass
 class Run:
     """What one run folder holds. val: ``metrics/val.csv`` columns (``episode`` + summary keys);
-    train: per metric key (episodes, values) of the training history; overrides: ``.hydra/overrides.yaml``."""
+    train: per metric key (episodes, values) of the training history; overrides: ``.hydra/overrides.yaml``;
+    world: the world it was trained and tested in (``worlds.run_world`` of its config)."""
 
     path: Path
     config: dict[str, Any]
@@ -30,6 +32,7 @@ class Run:
     train: dict[str, tuple[np.ndarray, np.ndarray]]
     train_source: str | None
     overrides: list[str] | None
+    world: World
 
     @property
     def method(self) -> str:
@@ -118,4 +121,4 @@ def load_run(path: Path) -> Run:
     train, train_source = read_training_history(path)
     ov_path = path / ".hydra" / "overrides.yaml"
     overrides = [str(o) for o in OmegaConf.load(ov_path)] if ov_path.is_file() else None
-    return Run(path, config, test, records, val, train, train_source, overrides)
+    return Run(path, config, test, records, val, train, train_source, overrides, run_world(config))

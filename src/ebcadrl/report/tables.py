@@ -1,5 +1,5 @@
 """The report's tables: Table 1, the ablation table and the sweep table, each as Markdown, LaTeX and
-CSV."""
+CSV, each saying which world its runs are in."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ from ebcadrl.metric_labels import (
     TABLE1_METRICS,
     Metric,
     format_value,
-    method_label,
 )
-from ebcadrl.report.groups import Group, show_value, sweep_keys
+from ebcadrl.report.groups import Group, show_value, sweep_keys, worlds
+from ebcadrl.report.worlds import world_line
 
 BOLD_NOTE = (
     "Bold: the best value of a row among the columns — highest for WS and SR; lowest for CR, CR(·) and "
@@ -75,6 +75,11 @@ def _tex_escape(text: str) -> str:
     return text
 
 
+def _plain(markdown: str) -> str:
+    """A Markdown line as LaTeX text: code spans lose their backticks."""
+    return markdown.replace("`", "")
+
+
 def _tex_table(header: Sequence[str], rows: Sequence[Sequence[str]], caption: str, label: str) -> str:
     lines = [
         r"\begin{table*}[t]", r"\centering", r"\setlength{\tabcolsep}{4pt}",
@@ -101,7 +106,7 @@ def _csv_rows(table: str, groups: Sequence[Group], metrics: Sequence[Metric]) ->
             s = g.pooled or {}
             mean, sd, n = g.seed_stats(m.key)
             rows.append({
-                "table": table, "group": g.label, "method": g.method,
+                "table": table, "group": g.label, "method": g.method, "world": g.world.name,
                 "params": json.dumps(g.params, default=str), "metric": m.label, "key": m.key, "unit": m.unit,
                 "value": s.get(m.key, math.nan),
                 "lo": s.get(f"{m.key}_lo", math.nan), "hi": s.get(f"{m.key}_hi", math.nan),
@@ -140,7 +145,8 @@ def table1(groups: Sequence[Group], out: Path) -> str:
         best = _best(groups, m)
         rows_md.append([m.label, *(_cell(g, m, best, "md") for g in groups)])
         rows_tex.append([m.label, *(_cell(g, m, best, "tex") for g in groups)])
-    md = ["## Table 1 — metrics on test data", "", _md_table(header, rows_md), "",
+    world = world_line(worlds(groups))
+    md = ["## Table 1 — metrics on test data", "", world, "", _md_table(header, rows_md), "",
           f"{BOLD_NOTE}", "", f"{INTERVAL_NOTE}", "", _episodes_note(groups)]
     if any(len(g.per_seed) > 1 for g in groups):
         seed_rows = [[m.label, *(_seed_cell(g, m) for g in groups)] for m in TABLE1_METRICS]
@@ -149,7 +155,8 @@ def table1(groups: Sequence[Group], out: Path) -> str:
     text = "\n".join(md) + "\n"
     (out / "table1.md").write_text(text)
     (out / "table1.tex").write_text(_tex_table(
-        header, rows_tex, f"Metrics on test data; 95% intervals in brackets. {BOLD_NOTE}", "tab:test"))
+        header, rows_tex, f"Metrics on test data; 95% intervals in brackets. {_plain(world)} {BOLD_NOTE}",
+        "tab:test"))
     _write_csv(out / "table1.csv", _csv_rows("table1", groups, TABLE1_METRICS))
     return text
 
@@ -166,11 +173,13 @@ def ablation_table(groups: Sequence[Group], out: Path) -> str:
                 for g in groups]
     note = ("Bold: best of a column — highest SR and Reward, lowest CR(·), Time and Danger time. "
             + INTERVAL_NOTE)
-    text = "\n".join(["## Ablation — metrics on test data", "", _md_table(header, rows_md), "", note,
-                      "", _episodes_note(groups)]) + "\n"
+    world = world_line(worlds(groups))
+    text = "\n".join(["## Ablation — metrics on test data", "", world, "", _md_table(header, rows_md), "",
+                      note, "", _episodes_note(groups)]) + "\n"
     (out / "ablation.md").write_text(text)
     (out / "ablation.tex").write_text(_tex_table(
-        header, rows_tex, "Metrics on test data during ablation experiments; 95% intervals in brackets.",
+        header, rows_tex,
+        f"Metrics on test data during ablation experiments; 95% intervals in brackets. {_plain(world)}",
         "tab:ablation"))
     _write_csv(out / "ablation.csv", _csv_rows("ablation", groups, ABLATION_METRICS))
     return text
@@ -186,17 +195,18 @@ def sweep_table(groups: Sequence[Group], out: Path) -> str | None:
     rows, csv_rows = [], []
     for g in groups:
         cells = [_cell(g, m, None, "md") for m in SWEEP_METRICS]
-        rows.append([method_label(g.method), *(show_value(g.params.get(k, "—")) for k in keys),
+        rows.append([g.describe(without=keys), *(show_value(g.params.get(k, "—")) for k in keys),
                      str(len(g.per_seed)), str(g.episodes), *cells])
         s = g.pooled or {}
-        row: dict[str, Any] = {"method": g.method, **{k: show_value(g.params.get(k, "")) for k in keys},
+        row: dict[str, Any] = {"method": g.method, "world": g.world.name,
+                               **{k: show_value(g.params.get(k, "")) for k in keys},
                                "seeds": len(g.per_seed), "episodes": g.episodes}
         for m in SWEEP_METRICS:
             row.update({m.key: s.get(m.key, math.nan), f"{m.key}_lo": s.get(f"{m.key}_lo", math.nan),
                         f"{m.key}_hi": s.get(f"{m.key}_hi", math.nan)})
         csv_rows.append(row)
-    text = "\n".join(["## Sweep — swept parameters against test metrics", "", _md_table(header, rows), "",
-                      INTERVAL_NOTE]) + "\n"
+    text = "\n".join(["## Sweep — swept parameters against test metrics", "", world_line(worlds(groups)), "",
+                      _md_table(header, rows), "", INTERVAL_NOTE]) + "\n"
     (out / "sweep.md").write_text(text)
     _write_csv(out / "sweep.csv", csv_rows)
     return text
