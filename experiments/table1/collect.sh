@@ -3,17 +3,24 @@
 # overrides, metrics, test episodes and the weights of best.pt / imitation.pt; a job that has not
 # finished its test also keeps checkpoints/portable.pt, so that it continues on another machine:
 #   cp -rn experiments/table1/runs/. multirun/table1/ && bash experiments/table1/run.sh
-# usage: experiments/table1/collect.sh [sweep dir, default multirun/table1] [--finished]
+# usage: [WORLD=release] experiments/table1/collect.sh [sweep dir] [--finished]
+#   WORLD=release: the release-world sweep (run.sh's), default multirun/table1_release, into runs_release/;
+#   the default WORLD=paper: multirun/table1 into runs/
 #   --finished: only the jobs that have finished their test (no portable checkpoints)
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-sweep=${1:-multirun/table1}
+case ${WORLD:=paper} in
+  paper) default_sweep=multirun/table1; runs=runs ;;
+  release) default_sweep=multirun/table1_release; runs=runs_release ;;
+  *) echo "collect.sh: WORLD=$WORLD: expected paper or release" >&2; exit 2 ;;
+esac
+sweep=${1:-$default_sweep}
 only_finished=${2:-}
 for job in "$sweep"/*/*/; do
   job=${job%/}
   [ -f "$job/config.yaml" ] || continue
   [ "$only_finished" = "--finished" ] && [ ! -f "$job/eval/test/metrics.json" ] && continue
-  dst="$here/runs/$(basename "$(dirname "$job")")/$(basename "$job")"
+  dst="$here/$runs/$(basename "$(dirname "$job")")/$(basename "$job")"
   rm -rf "$dst"
   if [ -f "$job/eval/test/metrics.json" ]; then
     if [ ! -f "$job/eval/test/info.json" ]; then  # jobs trained before the trainer wrote it (66c01d3)

@@ -3,9 +3,16 @@
 # paper's scene, each tested on the 1000 test scenes with its best checkpoint by validation WS.
 # Two jobs at a time, one core each; ~30 min per job on one core of a 2-core Intel Xeon with AMX.
 # Rerunning continues unfinished jobs from their checkpoints (resume=true).
+# WORLD=release runs the same sweep in the authors' release world (env=release entities=release: walls,
+# no obstacle discs) under multirun/table1_release; WORLD=paper (the default) is the paper's disc scene.
 set -euo pipefail
-SWEEP=${SWEEP:-multirun/table1}
-common=(+recipe=fast logger=csv trainer.progress=false resume=true hydra/launcher=local_parallel)
+case ${WORLD:=paper} in
+  paper) world=(); default_sweep=multirun/table1 ;;
+  release) world=(env=release entities=release); default_sweep=multirun/table1_release ;;
+  *) echo "run.sh: WORLD=$WORLD: expected paper or release" >&2; exit 2 ;;
+esac
+SWEEP=${SWEEP:-$default_sweep}
+common=(+recipe=fast "${world[@]}" logger=csv trainer.progress=false resume=true hydra/launcher=local_parallel)
 # Every method's first seed, two jobs at a time.
 python -m ebcadrl.train -m seed=0 +experiment=eb_cadrl,sarl_gp,eb_cadrl_no_type,cadrl,lstm_rl,sarl \
     "${common[@]}" hydra.sweep.dir="$SWEEP/seed0" "$@"
