@@ -42,11 +42,13 @@ def amx_kernel() -> None:
 @pytest.fixture(scope="session")
 def reward_sweep(tmp_path_factory, wandb_local_dirs) -> tuple[Path, str]:
     """A real 2 × 2 multirun (basic launcher) of the smoke run over two collision weights, logged to
-    offline W&B: (sweep dir, its output). Shared by the sweep, W&B and dashboard tests."""
+    offline W&B without model artifacts (``logger.log_model=false``, as for big sweeps): (sweep dir, its
+    output). Shared by the sweep, W&B and dashboard tests."""
     from test_sweeps import multirun
 
     sweep = tmp_path_factory.mktemp("reward") / "sweep"
-    return sweep, multirun(sweep, sweep=("reward.collision.child=-1,-4", "reward.collision.bicycle=-1,-2"))
+    return sweep, multirun(sweep, "logger.log_model=false",
+                           sweep=("reward.collision.child=-1,-4", "reward.collision.bicycle=-1,-2"))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -52,7 +52,7 @@ def check_sweep_jobs(sweep: Path, jobs: int, swept: tuple[str, ...]) -> list[Pat
     assert len(runs) == jobs, runs
     assert len({p.name for p in runs}) == jobs
     assert all(all(f"{key}=" in p.name for key in swept) for p in runs)
-    assert not any("logger=" in p.name for p in runs)  # how a run is watched does not name it
+    assert not any("logger" in p.name for p in runs)  # how a run is watched does not name it
     for run in runs:
         assert (run / "eval" / "test" / "metrics.json").is_file()
     ids_groups = [wandb_run_groups(run) for run in runs]

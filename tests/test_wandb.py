@@ -146,6 +146,19 @@ def test_reward_weight_sweep_offline_end_to_end(reward_sweep):
         check_logged_phases(run)
 
 
+def test_log_model_false_logs_no_model_artifact(reward_sweep):
+    """The shared sweep runs with ``logger.log_model=false``: its runs log their other artifacts (the test
+    episode tables) but no model; by default a run logs its best checkpoint as one
+    (``test_smoke_run_logs_axes_summary_config_media_table_and_model``)."""
+    sweep, _ = reward_sweep
+    runs = offline_runs(sweep)
+    assert len(runs) == 4
+    for run in runs:
+        assert run.config_value("logger.log_model") is False
+        types = {a["type"] for a in run.artifacts}
+        assert types and "model" not in types, types
+
+
 # ------------------------------------------------------------------------------------- dashboards
 def panel_keys(panel) -> list[tuple[str, str]]:
     """``(where, key)`` of every key a panel reads: ``history`` (curves, media), ``summary``, ``config``."""
