@@ -272,10 +272,9 @@ def short_dirname(name: str) -> str:
 RENAMED_KEYS = {"env.d_max": "env.proximity_scale"}
 
 
-def read_recorded_config(path: Path) -> DictConfig:
-    """A run's recorded ``config.yaml`` on the schema: keys renamed since (``RENAMED_KEYS``) moved to
-    their new names, keys added since at their defaults; OmegaConf's error where it does not fit."""
-    recorded = OmegaConf.load(path)
+def move_renamed_keys(recorded: DictConfig) -> DictConfig:
+    """``recorded`` (a run's config as written then) with the keys renamed since (``RENAMED_KEYS``) moved
+    to their new names, in place; returns it."""
     for old, new in RENAMED_KEYS.items():
         parent, leaf = old.rsplit(".", 1)
         node = OmegaConf.select(recorded, parent)
@@ -284,7 +283,13 @@ def read_recorded_config(path: Path) -> DictConfig:
             with open_dict(node):
                 del node[leaf]
             OmegaConf.update(recorded, new, value, force_add=True)
-    return OmegaConf.merge(OmegaConf.structured(Config), recorded)
+    return recorded
+
+
+def read_recorded_config(path: Path) -> DictConfig:
+    """A run's recorded ``config.yaml`` on the schema: keys renamed since moved to their new names
+    (``move_renamed_keys``), keys added since at their defaults; OmegaConf's error where it does not fit."""
+    return OmegaConf.merge(OmegaConf.structured(Config), move_renamed_keys(OmegaConf.load(path)))
 
 
 def register_configs() -> None:

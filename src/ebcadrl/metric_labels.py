@@ -42,7 +42,7 @@ EVAL_PRINT_METRICS = (*TABLE1_METRICS, DANGER_TIME, REWARD, TIMEOUT)
 DISPLAY_NAMES = {
     "sarl": "SARL", "cadrl": "CADRL", "lstm_rl": "LSTM-RL", "sarl_gp": "SARL-GP", "eb_cadrl": "EB-CADRL",
     "eb_cadrl_no_type": "EB-CADRL (no type)", "orca": "ORCA",
-    "release_eb_cadrl": "EB-CADRL (release)", "release_sarl_gp": "SARL-GP (release)",
+    "release_eb_cadrl": "EB-CADRL (authors')", "release_sarl_gp": "SARL-GP (authors')",
 }
 METHOD_ORDER = tuple(DISPLAY_NAMES)
 

@@ -12,8 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
+from ebcadrl.config import move_renamed_keys
 from ebcadrl.metrics import EpisodeRecord, read_episodes_csv
 from ebcadrl.report.worlds import World, run_world
 
@@ -109,9 +110,10 @@ def read_training_history(run_dir: Path) -> tuple[dict[str, tuple[np.ndarray, np
 
 def load_run(path: Path) -> Run:
     """Read everything the report uses from one run folder."""
-    config = OmegaConf.to_container(OmegaConf.load(path / "config.yaml"), resolve=False)
-    if not isinstance(config, dict):
+    recorded = OmegaConf.load(path / "config.yaml")
+    if not isinstance(recorded, DictConfig):
         raise ValueError(f"{path}/config.yaml is not a mapping")
+    config = OmegaConf.to_container(move_renamed_keys(recorded), resolve=False)
     test_dir = path / "eval" / "test"
     metrics, episodes = test_dir / "metrics.json", test_dir / "episodes.csv"
     val_csv = path / "metrics" / "val.csv"
