@@ -21,7 +21,8 @@ Implementation notes (why the code looks the way it does):
   arithmetic, so comparisons write into float32 ``out=`` buffers. ``addcmul`` is only ever used with a 0/1
   factor, where a fused multiply-add cannot change the result; every other product is rounded on its own.
 * ``torch.sqrt`` is not correctly rounded for float32 on the CPU (about 0.7% of inputs are one ulp off);
-  RVO2's ``std::sqrt`` is, so square roots are taken in float64 and rounded (exact, 53 >= 2*24 + 2).
+  RVO2's ``std::sqrt`` is, so square roots are taken in float64 and rounded (exact, 53 >= 2*24 + 2), or,
+  eager on the CPU, by NumPy's float32 square root (correctly rounded, and cheaper than the round trip).
 * On the CPU, LP1 is solved only for the rows that violate the current line (gathered), LP3 runs only on
   the rows where LP2 failed, and large batches are solved in cache-sized blocks. On other devices the same
   steps run masked over the whole batch, so the hot path never syncs with the host.
@@ -39,6 +40,7 @@ from __future__ import annotations
 import functools
 from dataclasses import fields
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -99,7 +101,11 @@ def _sqrt(x: Tensor) -> Tensor:
 
     ``torch.sqrt`` on float32 CPU tensors is not correctly rounded (about 0.7% of inputs are off by one ulp),
     and RVO2's ``std::sqrt`` is; the float64 square root rounded to float32 is exact (53 >= 2*24 + 2).
+    Eager on the CPU, NumPy's float32 square root (the IEEE instruction, correctly rounded) gives the same
+    bits without the float64 round trip, whose square root costs several times more.
     """
+    if x.device.type == "cpu" and not torch.compiler.is_compiling():
+        return torch.from_numpy(np.asarray(np.sqrt(x.numpy())))  # (a 0-dim input gives a NumPy scalar)
     return x.double().sqrt_().float()
 
 
