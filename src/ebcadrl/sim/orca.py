@@ -64,9 +64,25 @@ _PAIRS_MIN = 1024  # LP3 rows * lines from which only the (line, row) pairs it m
 # small float-mask helpers (exact for finite inputs)
 
 
+_CONSTANTS: dict[float, Tensor] = {}
+
+
+def _const(value: float, like: Tensor):
+    """``value`` as a cached 0-dim float32 CPU tensor for eager CPU ops on ``like`` (the same float32
+    arithmetic: a Python number is rounded to the tensor's float32 too), else the number itself. Eager
+    PyTorch wraps every Python-number operand into a fresh 0-dim tensor, which costs about as much as
+    the op itself on the small tensors of the LP loops."""
+    if like.device.type != "cpu" or torch.compiler.is_compiling():
+        return value
+    t = _CONSTANTS.get(value)
+    if t is None:
+        t = _CONSTANTS[value] = torch.tensor(value, dtype=torch.float32)
+    return t
+
+
 def _cmp(op, a: Tensor, b, shape=None) -> Tensor:
     out = torch.empty(a.shape if shape is None else shape, dtype=torch.float32, device=a.device)
-    return op(a, b, out=out)
+    return op(a, _const(b, a) if isinstance(b, float) else b, out=out)
 
 
 def _gt(a, b, shape=None):
@@ -92,7 +108,7 @@ def _eq(a, b, shape=None):
 def _pick(m: Tensor, a: Tensor, b: Tensor, not_m: Tensor | None = None) -> Tensor:
     """``a`` where ``m == 1`` else ``b`` (m is a 0/1 float mask; a, b finite)."""
     if not_m is None:
-        not_m = 1.0 - m
+        not_m = _const(1.0, m) - m
     return torch.addcmul(b * not_m, a, m)
 
 
@@ -157,8 +173,9 @@ def _bounds(gi: Tensor, xi: Tensor, gj: Tensor, keep: Tensor | None = None):
     par_fail = _lt(num, 0.0).mul_(par)
     if keep is not None:
         par_fail.mul_(keep)
-        not_right = torch.maximum(not_right, 1.0 - keep)
-        not_left = torch.maximum(not_left, 1.0 - keep)
+        drop = _const(1.0, keep) - keep
+        not_right = torch.maximum(not_right, drop)
+        not_left = torch.maximum(not_left, drop)
     tr = torch.add(t, not_right, alpha=_HUGE).sub_(par_fail, alpha=2 * _HUGE).amin(0)
     tl = torch.sub(t, not_left, alpha=_HUGE).amax(0)
     t_left = torch.maximum(xi[..., _TL, :], tl)
@@ -232,9 +249,9 @@ def _projected(gi: Tensor, gq: Tensor, keep: Tensor) -> Tensor:
     pxq, pyq, dxq, dyq = gq[:, _PX], gq[:, _PY], gq[:, _DX], gq[:, _DY]
     det_iq = dxi * dyq - dyi * dxq  # det(d_i, d_q)
     par = _le(det_iq.abs(), _EPS)
-    not_par = 1.0 - par
+    not_par = _const(1.0, par) - par
     same = _gt(dxi * dxq + dyi * dyq, 0.0)
-    keep = (1.0 - par * same).mul_(keep)
+    keep = (_const(1.0, par) - par * same).mul_(keep)
     t = (dxq * (pyi - pyq) - dyq * (pxi - pxq)) / torch.addcmul(par, det_iq, not_par)
     px = torch.addcmul((pxi + t * dxi).mul_(not_par), (pxi + pxq) * 0.5, par)
     py = torch.addcmul((pyi + t * dyi).mul_(not_par), (pyi + pyq) * 0.5, par)
@@ -612,7 +629,7 @@ def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv
     R = nb[4].add_(ra)  # r_B + r_A = r_A + r_B (addition commutes exactly)
     R2 = R * R
     coll = _le(d2, R2)  # collision (d² <= R²) uses 1/Δt in place of 1/τ
-    not_coll = 1.0 - coll
+    not_coll = _const(1.0, coll) - coll
     inv = torch.addcmul(inv_tau * not_coll, inv_dt, coll)
     wx = nux - inv * xx
     wy = nuy - inv * xy
@@ -620,7 +637,7 @@ def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv
     s = wx * xx + wy * xy
     cut = _lt(s, 0.0).mul_(_gt(s * s, R2 * wl2))
     circ = torch.maximum(coll, cut)
-    not_circ = 1.0 - circ
+    not_circ = _const(1.0, circ) - circ
     # cut-off circle / collision: project on the circle of radius R*inv around x*inv
     wl = _sqrt(wl2)
     zero = _eq(wl, 0.0)  # coincident agents with equal velocities (NaN in RVO2), see module doc
@@ -693,7 +710,7 @@ def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd
     # LP2's start: the preferred velocity, shortened to the speed disc (RVO2: normalize(opt) * radius).
     o2 = ox * ox + oy * oy
     over = _gt(o2, r2)
-    not_over = 1.0 - over
+    not_over = _const(1.0, over) - over
     inv_o = _sqrt(torch.addcmul(not_over, o2, over)).reciprocal_()
     res = torch.stack((_pick(over, (ox * inv_o) * vmax, ox, not_over),
                        _pick(over, (oy * inv_o) * vmax, oy, not_over)))
