@@ -56,7 +56,7 @@ _RESPONSIBILITIES = ("full", "half")
 # split into cache-sized blocks; elsewhere everything runs masked on the full batch, without syncs.
 _HOST_DEVICES = ("cpu",)
 _BLOCK_AGENTS = 8192  # agents per block on the CPU (larger batches are solved block by block)
-_LAZY_MIN = 300000  # rows * lines² from which LP1 is solved lazily on gathered rows (CPU) rather than up front
+_LAZY_MIN = 300_000  # rows * lines² from which LP1 is solved lazily on gathered rows (CPU), not up front
 _PAIRS_MIN = 1024  # LP3 rows * lines from which only the (line, row) pairs it may use are solved (CPU)
 
 
