@@ -5,6 +5,10 @@ env:
   robot_visible: false
   danger_distance: 0.3
   scene_seed: 0
+  proximity_scale: null
+  reward_clock: end
+  success_proximity: false
+  scenes: null
   scenario:
     kind: square_crossing
     square_width: 11.0
@@ -18,7 +22,12 @@ env:
       seen_by_crowd: true
       view_radius: null
       view_offsets: null
+      placement: uniform
+      robot_collision: swept
+      grid_size_m: 9.0
+      grid_resolution: 0.1
     max_attempts: 200
+    spawn_apart: all
   robot:
     radius: 0.3
     v_pref: 0.6
@@ -36,6 +45,7 @@ env:
     time_horizon_obst: 5.0
     safety_space: 0.0
     static_responsibility: full
+    preferred_velocity: v_pref
     compile: true
 entities:
   adult:

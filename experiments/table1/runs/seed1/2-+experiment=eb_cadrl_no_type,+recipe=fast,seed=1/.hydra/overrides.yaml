@@ -1,0 +1,6 @@
+- seed=1
+- +experiment=eb_cadrl_no_type
+- +recipe=fast
+- logger=csv
+- trainer.progress=False
+- resume=True
