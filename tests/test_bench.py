@@ -389,3 +389,21 @@ def test_bench_all_defaults_to_a_budget_and_a_tiny_one_skips_every_section(tmp_p
     err = capsys.readouterr().err
     assert all(f"[{s}] skipped" in err for s in ("sim", "lookahead", "eval"))
     assert "[train] skipped the training loop" in err
+
+
+def test_a_training_loop_stopped_by_the_budget_keeps_the_updates_measured_before_it(monkeypatch, capsys):
+    """The updates are measured on the first trainer before its loop starts; a loop then stopped by
+    the section's budget must not take them with it (on a slow CPU it is the loop that runs out)."""
+    from ebcadrl.bench import train as bench_train
+    from ebcadrl.bench.budget import BudgetSpent
+
+    def out_of_budget(*args, **kwargs):
+        raise BudgetSpent
+
+    monkeypatch.setattr(bench_train, "bench_training_loop", out_of_budget)
+    opts = replace(options_from_args(build_parser().parse_args(["train", "--quick"])),
+                   deadline=time.perf_counter() + 600.0)
+    with torch.random.fork_rng():
+        records = bench_train.run_train(opts)
+    check_records(records, {"updates_per_s", "update_gflops", "update_matmul_roof_gflops"})
+    assert "stopped the training loop B=" in capsys.readouterr().err

@@ -237,12 +237,12 @@ def run_train(opts: BenchOptions) -> list[dict]:
             progress("train", f"B={num_envs}: window {window:.0f} s instead of {opts.train_seconds:g} s, "
                               "to fit --budget")
         loop_opts = replace(opts, epsilon=epsilon, train_seconds=max(window, 1.0))
-        measured = budgeted(opts, "train", f"the training loop B={num_envs}",
-                            partial(_train_once, loop_opts, num_envs, measure_updates=k == 0))
-        if measured is None:
+        updates: list[dict] = []
+        loop = budgeted(opts, "train", f"the training loop B={num_envs}",
+                        partial(_train_once, loop_opts, num_envs, updates if k == 0 else None))
+        records += updates  # measured before the loop starts: kept when the loop is stopped
+        if loop is None:
             break
-        updates, loop = measured
-        records += updates
         loops.append(loop)
         if epsilon == epsilons[-1]:  # this B's last point
             records += loops
@@ -256,9 +256,9 @@ def run_train(opts: BenchOptions) -> list[dict]:
     return records + loops
 
 
-def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tuple[list[dict], dict]:
-    """Build a trainer and imitate; return its update records (``measure_updates``; else none) and
-    its training-loop record."""
+def _train_once(opts: BenchOptions, num_envs: int, updates: list[dict] | None) -> dict:
+    """Build a trainer and imitate; measure its updates into ``updates`` (unless None: then only fill
+    its replay) as soon as they are measured, and return its training-loop record."""
     with tempfile.TemporaryDirectory(prefix="ebcadrl-bench-") as run_dir:
         trainer = build_trainer(train_config(opts, num_envs), Path(run_dir))
         t0 = time.perf_counter()
@@ -266,9 +266,8 @@ def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tup
         imitation_s = time.perf_counter() - t0
         progress("train", f"B={num_envs}: imitation ({num_envs} episodes, "
                           f"{trainer.cfg.algo.il_epochs} epoch): {imitation_s:.1f} s")
-        updates = []
-        if measure_updates:
-            updates = bench_updates(trainer, opts)
+        if updates is not None:
+            updates += bench_updates(trainer, opts)
             roof = (f", {updates[1]['value']:.3g} GFLOP/s, {updates[1]['roof_fraction']:.0%} of its mm roof "
                     f"{updates[2]['value']:.3g}" if len(updates) > 1 else "")
             progress("train", f"updates (batch {updates[0]['batch']}): {updates[0]['value']:.3g} updates/s"
@@ -283,4 +282,4 @@ def _train_once(opts: BenchOptions, num_envs: int, measure_updates: bool) -> tup
                           f"s, updating {rec['updating_s']:.1f} s, {rec['episodes']} episodes of "
                           f"{rec['steps_per_episode']:.0f} steps)")
         del trainer
-    return updates, rec
+    return rec
