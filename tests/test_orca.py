@@ -185,26 +185,6 @@ def test_paths_agree_on_crowded_scene(monkeypatch):
         assert torch.equal(out, outs["dense"]), name
 
 
-@pytest.mark.parametrize("lazy_min", [0, 1 << 60])
-def test_lp3_pair_gathering_agrees(monkeypatch, lazy_min):
-    """LP3's later lines solved only on the (line, row) pairs that may use them (CPU, _PAIRS_MIN) or on all
-    of them give identical bits, with LP1 lazy or up front, on the crowded benchmark scene."""
-    sc = default_scene(8, seed=5)
-    args = (sc["radius"], sc["v_pref"])
-    monkeypatch.setattr(orca_mod, "_LAZY_MIN", lazy_min)
-    outs = []
-    for pairs_min in (0, 1 << 60):
-        monkeypatch.setattr(orca_mod, "_PAIRS_MIN", pairs_min)
-        q, w, traj = sc["position"], torch.zeros_like(sc["position"]), []
-        for _ in range(14):
-            pref = preferred_velocity(q, sc["goal"], sc["v_pref"], 0.25)
-            w = _orca(q, w, pref, *args, static=sc["static"])
-            q = q + w * 0.25
-            traj.append(w)
-        outs.append(torch.stack(traj))
-    assert torch.equal(outs[0], outs[1])
-
-
 def test_batching_invariance():
     """A scene gives the same bits alone and stacked in a batch, whatever the padding with absent agents."""
     torch.manual_seed(0)

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 import ebcadrl.sim.orca as orca_mod
+import ebcadrl.sim.orca_host_lp as orca_host_lp
 from ebcadrl.sim.orca import ObstacleSet, orca_velocities, polygon_obstacles, preferred_velocity
 
 DT = 0.25
@@ -155,18 +156,18 @@ def _compare(pyrvo, sc, steps, **kw):
 
 
 def _lp3_agent_steps(sc, steps, **kw):
-    """How many agent-steps of our own free run need LP3 (RVO2's infeasible case)."""
+    """How many agent-steps of our own free run (eager on the CPU) need LP3 (RVO2's infeasible case)."""
     obstacles = polygon_obstacles(sc["verts"], sc["mask"])
     seen = []
-    real = orca_mod._lp3
+    real = orca_host_lp.lp3
 
-    def spy(G, valid, res, begin, *args, **kwargs):
-        seen.append(int((begin < G.shape[0]).sum()))
-        return real(G, valid, res, begin, *args, **kwargs)
+    def spy(G, valid, res, begin, *args):
+        seen.append(len(begin))  # the rows where LP2 failed
+        return real(G, valid, res, begin, *args)
 
     q, w = sc["position"].clone(), torch.zeros_like(sc["position"])
     with pytest.MonkeyPatch.context() as m:
-        m.setattr(orca_mod, "_lp3", spy)
+        m.setattr(orca_host_lp, "lp3", spy)
         for _ in range(steps):
             w = _ours(sc, q, w, preferred_velocity(q, sc["goal"], sc["max_speed"], DT), obstacles, **kw)
             q = q + w * DT

@@ -23,9 +23,11 @@ Implementation notes (why the code looks the way it does):
 * ``torch.sqrt`` is not correctly rounded for float32 on the CPU (about 0.7% of inputs are one ulp off);
   RVO2's ``std::sqrt`` is, so square roots are taken in float64 and rounded (exact, 53 >= 2*24 + 2), or,
   eager on the CPU, by NumPy's float32 square root (correctly rounded, and cheaper than the round trip).
-* On the CPU, LP1 is solved only for the rows that violate the current line (gathered), LP3 runs only on
-  the rows where LP2 failed, and large batches are solved in cache-sized blocks. On other devices the same
-  steps run masked over the whole batch, so the hot path never syncs with the host.
+* On the CPU, LP3 runs only on the rows where LP2 failed, and large batches are solved in cache-sized
+  blocks. Eager there, the linear programs run on NumPy views of the lines (``orca_host_lp.py``, the same
+  float32 arithmetic: a NumPy call costs less than half of an ATen call on their small arrays), solving
+  LP1 only for the rows that violate the current line (gathered). On other devices the same steps run
+  masked over the whole batch (the torch functions here), so the hot path never syncs with the host.
 * ``compile=True`` runs the same arithmetic through ``torch.compile`` in two fixed-shape pieces: everything
   up to the end of LP2 (masked, one graph per block shape), and LP3's three stages on the gathered rows
   (masked, dynamic in the number of rows). Only the row gathers between them stay eager. Inductor fuses the
@@ -44,6 +46,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ebcadrl.sim import orca_host_lp as host_lp
 from ebcadrl.sim.orca_obstacles import ObstacleSet, obstacle_lines, polygon_obstacles
 
 __all__ = ["ObstacleSet", "orca_velocities", "polygon_obstacles", "preferred_velocity"]
@@ -56,8 +59,8 @@ _RESPONSIBILITIES = ("full", "half")
 # split into cache-sized blocks; elsewhere everything runs masked on the full batch, without syncs.
 _HOST_DEVICES = ("cpu",)
 _BLOCK_AGENTS = 8192  # agents per block on the CPU (larger batches are solved block by block)
-_LAZY_MIN = 300_000  # rows * lines² from which LP1 is solved lazily on gathered rows (CPU), not up front
-_PAIRS_MIN = 1024  # LP3 rows * lines from which only the (line, row) pairs it may use are solved (CPU)
+_LAZY_MIN = 50_000  # rows * lines² from which LP1 is solved lazily on gathered rows (eager CPU), not up front
+_PAIRS_MIN = 1024  # LP3 rows * lines from which only the (line, row) pairs it may use are solved (compiled)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -194,20 +197,17 @@ def _candidate(gi: Tensor, xi: Tensor, t_left: Tensor, t_right: Tensor, directio
     return gi[..., _PX : _PY + 1, :] + t.unsqueeze(-2) * gi[..., _DX : _DY + 1, :]
 
 
-def _lp2(G: Tensor, X: Tensor, res: Tensor, direction_opt: bool, lazy: bool, need_fail: bool):
-    """linearProgram2 over the lines ``(G, X)`` ``[n, 4, R]`` starting from ``res`` ``[2, R]``.
+def _lp2(G: Tensor, X: Tensor, res: Tensor, direction_opt: bool, need_fail: bool):
+    """linearProgram2 over the lines ``(G, X)`` ``[n, 4, R]`` starting from ``res`` ``[2, R]``, masked: LP1
+    of every line is solved for every row up front and the sequential pass only picks the results.
 
     Returns ``(res, ok, fail)``: RVO2's result (a failing LP1 keeps the previous result and stops the row),
     ``ok`` = 1 where no LP1 failed, and the index of the failing line (``n`` if none; float) if ``need_fail``.
-    ``lazy`` solves LP1 only for the rows that violate the line, gathered (CPU); otherwise LP1 of every line
-    is solved for every row up front and the sequential pass only picks the results.
     """
     n, _, R = G.shape
     active = torch.ones(R, dtype=torch.float32, device=G.device)
     hist = torch.empty(n, R, dtype=torch.float32, device=G.device) if need_fail else None
-    if lazy:
-        flat = G.view(n * 4, R)
-    elif n:
+    if n:
         lines = torch.arange(n, device=G.device)
         keep = _lt(lines.view(n, 1), lines.view(1, n), (n, n)).view(n, n, 1)  # [j, i]: j < i
         t_left, t_right, ok_all = _bounds(G, X, G.unsqueeze(1), keep)
@@ -217,24 +217,9 @@ def _lp2(G: Tensor, X: Tensor, res: Tensor, direction_opt: bool, lazy: bool, nee
         gi = G[i]
         e = gi[_PX : _PY + 1] - res
         viol = _gt(gi[_DX] * e[1] - gi[_DY] * e[0], 0.0).mul_(active)  # det(d, p - res) > 0
-        nv = int(viol.sum()) if lazy else R  # a host-side count: the lazy path only runs where that is free
-        if 0 < nv <= R // 2:  # few rows violate the line: LP1 on those rows only
-            idx = viol.nonzero().squeeze(1)
-            gs = flat[: 4 * (i + 1)].index_select(1, idx).view(i + 1, 4, -1)
-            xs = X[i].index_select(1, idx)
-            t_left, t_right, ok = _bounds(gs[i], xs, gs[:i]) if i else (xs[_TL], xs[_TR], xs[_OK])
-            cand = _candidate(gs[i], xs, t_left, t_right, direction_opt)
-            res.index_copy_(1, idx, _pick(ok, cand, res.index_select(1, idx)))
-            active.index_copy_(0, idx, ok)
-        elif nv:
-            if lazy:  # most rows violate the line: solve it for all rows rather than gathering them
-                t_left, t_right, ok = _bounds(gi, X[i], G[:i]) if i else (X[0, _TL], X[0, _TR], X[0, _OK])
-                cand = _candidate(gi, X[i], t_left, t_right, direction_opt)
-            else:
-                ok, cand = ok_all[i], cand_all[i]
-            upd = viol * ok
-            res = _pick(upd, cand, res)
-            active = active - viol + upd
+        upd = viol * ok_all[i]
+        res = _pick(upd, cand_all[i], res)
+        active = active - viol + upd
         if need_fail:
             hist[i] = active
     fail = hist.sum(0) if need_fail else None
@@ -262,8 +247,7 @@ def _projected(gi: Tensor, gq: Tensor, keep: Tensor) -> Tensor:
     return torch.stack((px, py, (ex * inv).mul_(keep), (ey * inv).mul_(keep)), 1)
 
 
-def _line_lp(gi: Tensor, gq: Tensor, keep: Tensor, radius: Tensor, lazy_ok: bool = False,
-             hard: Tensor | None = None):
+def _line_lp(gi: Tensor, gq: Tensor, keep: Tensor, radius: Tensor, hard: Tensor | None = None):
     """LP3's solve on line(s) ``gi`` ``[4, R]``: LP2 over the hard (obstacle) lines ``hard`` ``[H, 4, R]``
     as they are, then its bisectors with the earlier agent lines ``gq`` ``[Q, 4, R]`` (pairs with ``keep``
     ``[Q, R]`` = 0 left out), maximising along ``perpL(d_i)`` within the speed disc of ``radius`` ``[R]``.
@@ -273,24 +257,22 @@ def _line_lp(gi: Tensor, gq: Tensor, keep: Tensor, radius: Tensor, lazy_ok: bool
         P = torch.cat((hard, P))
     ox, oy = -gi[_DY], gi[_DX]
     X = _lp1_extras(P, radius * radius, ox, oy, True)
-    lazy = lazy_ok and P.shape[2] * P.shape[0] ** 2 >= _LAZY_MIN
-    res, ok, _ = _lp2(P, X, torch.stack((ox * radius, oy * radius)), True, lazy, False)
+    res, ok, _ = _lp2(P, X, torch.stack((ox * radius, oy * radius)), True, False)
     return res, ok
 
 
-def _lp3_first(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, Q: int, lazy: bool,
-               H: int = 0):
+def _lp3_first(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, Q: int, H: int = 0):
     """LP3's first pass (see ``_lp3``): the failing line ``begin`` of every row, projected against the agent
     lines ``H <= q < min(begin, H + Q)`` (the first ``H`` lines are hard). Returns ``(res [2, S], distance
     [S], later [K, S], more [S])``: the result after that line, its distance, the 0/1 mask of the later used
-    lines, and whether a later one is violated by more than the distance. ``lazy`` as in ``_line_lp``."""
+    lines, and whether a later one is violated by more than the distance."""
     K, _, S = G.shape
     lines = torch.arange(K, device=G.device, dtype=torch.float32)
     failed = _lt(begin, float(K))  # without gathering rows, LP2's successes come along (begin = K)
     b_idx = begin.clamp_max(K - 1).to(torch.long)
     gb = torch.gather(G, 0, b_idx.view(1, 1, S).expand(1, 4, S))[0]
     keep = _lt(lines[H : H + Q].view(Q, 1), begin, (Q, S)).mul_(valid[H : H + Q])
-    inner, ok = _line_lp(gb, G[H : H + Q], keep, radius, lazy, G[:H] if H else None)
+    inner, ok = _line_lp(gb, G[H : H + Q], keep, radius, G[:H] if H else None)
     res = _pick(ok.mul_(failed), inner, res)  # a failed inner LP2 keeps the saved result
     e = gb[_PX : _PY + 1] - res
     distance = gb[_DX] * e[1] - gb[_DY] * e[0]
@@ -322,12 +304,13 @@ def _compiled_lp3():
     return tuple(torch.compile(f, dynamic=True) for f in (_lp3_first, _line_lp, _lp3_later))
 
 
-def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, lazy_ok: bool,
+def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, gather: bool,
          compiled: bool = False, H: int = 0) -> Tensor:
     """linearProgram3 for S rows: lines ``G`` ``[K, 4, S]`` (``valid`` ``[K, S]``) of which the first ``H``
     are obstacle lines (hard: never projected, always in the inner LP2), LP2's partial result ``res``
     ``[2, S]``, its failing line ``begin`` ``[S]`` (float) and the speed limit ``radius`` ``[S]``.
-    ``lazy_ok`` gathers rows (CPU); ``compiled`` runs the three stages of ``_compiled_lp3``.
+    ``gather`` gathers rows (CPU); ``compiled`` runs the three stages of ``_compiled_lp3``. (Eager on the
+    CPU, ``orca_host_lp.lp3`` runs instead.)
 
     LP3 always visits the failing line first (LP2's partial result violates it); that inner LP2 is solved for
     all rows at once. A later line is visited only while it is violated by more than the current distance,
@@ -338,18 +321,11 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
     K, _, S = G.shape
     dev = G.device
     lines = torch.arange(K, device=dev, dtype=torch.float32)
-    if compiled:
-        first, line_lp, later_pass = _compiled_lp3()
-        lazy = False
-    else:
-        first, line_lp, later_pass, lazy = _lp3_first, _line_lp, _lp3_later, lazy_ok
-    # line b is projected against the agent lines H <= q < b; eager on the CPU, the trailing slots that no
-    # row uses (direction 0: never violated, and no later line they could constrain) are left out
-    Qa = max(K - 1 - H, 0)  # agent lines that can be projected (the last line never is)
-    Q = min(max(1, min(Qa, int(begin.max()) - H)), K - H) if lazy else Qa
-    res, distance, later, more = first(G, valid, res, begin, radius, Q, lazy, H)
+    first, line_lp, later_pass = _compiled_lp3() if compiled else (_lp3_first, _line_lp, _lp3_later)
+    Qa = max(K - 1 - H, 0)  # agent lines that can be projected (line b against H <= q < b; never the last)
+    res, distance, later, more = first(G, valid, res, begin, radius, Qa, H)
     # pass 2: the rows with a later line violated by more than `distance`
-    if lazy_ok:
+    if gather:
         idx = more.nonzero().squeeze(1)
         T = idx.numel()
         if T == 0:
@@ -361,19 +337,18 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
         T = S
         G2, valid2, later2, res2, dist2, rad2 = G, valid, later * more, res, distance, radius
     gi = G2.transpose(0, 1)  # [4, K, T]: line i of every row
-    if lazy_ok and K * T >= _PAIRS_MIN:
+    if gather and K * T >= _PAIRS_MIN:
         # only the (line, row) pairs with a later line can ever be picked: solve those, gathered (the others
         # keep ok = 0 and a finite result that the pass below multiplies by 0)
         pairs = later2.view(K * T).nonzero().squeeze(1)  # i * T + t
         pi = pairs.div(T, rounding_mode="floor")
         pt = pairs - pi * T
         gip = gi.reshape(4, K * T).index_select(1, pairs)
-        Q = max(0, int(pi.max()) - H) if lazy else Qa  # line i is projected against H <= q < i
         pif = pi.to(torch.float32)
-        keep2 = _lt(lines[H : H + Q].view(Q, 1), pif, (Q, pairs.numel()))
-        keep2.mul_(valid2[H : H + Q].index_select(1, pt))
+        keep2 = _lt(lines[H : H + Qa].view(Qa, 1), pif, (Qa, pairs.numel()))  # line i against H <= q < i
+        keep2.mul_(valid2[H : H + Qa].index_select(1, pt))
         hard = G2[:H].index_select(2, pt) if H else None
-        inner_p, ok_p = line_lp(gip, G2[H : H + Q].index_select(2, pt), keep2, rad2.index_select(0, pt), lazy,
+        inner_p, ok_p = line_lp(gip, G2[H : H + Qa].index_select(2, pt), keep2, rad2.index_select(0, pt),
                                 hard)
         inner = torch.zeros(2, K * T, dtype=torch.float32, device=dev).index_copy_(1, pairs, inner_p)
         ok = torch.zeros(K * T, dtype=torch.float32, device=dev).index_copy_(0, pairs, ok_p)
@@ -383,9 +358,9 @@ def _lp3(G: Tensor, valid: Tensor, res: Tensor, begin: Tensor, radius: Tensor, l
         keep2 = keep2 * later2.unsqueeze(0)
         gq = G2[H : H + Qa].unsqueeze(2).expand(Qa, 4, K, T).reshape(Qa, 4, K * T)
         hard = G2[:H].unsqueeze(2).expand(H, 4, K, T).reshape(H, 4, K * T) if H else None
-        inner, ok = line_lp(gi.reshape(4, K * T), gq, keep2.view(Qa, K * T), rad2.repeat(K), lazy, hard)
+        inner, ok = line_lp(gi.reshape(4, K * T), gq, keep2.view(Qa, K * T), rad2.repeat(K), hard)
     res2 = later_pass(G2, later2, res2, dist2, inner.view(2, K, T), ok.view(K, T))
-    if lazy_ok:
+    if gather:
         return res.index_copy_(1, idx, res2)
     return res2
 
@@ -596,12 +571,12 @@ def _nearest(D: Tensor, K: int, j_idx: Tensor, fused: bool) -> tuple[Tensor, Ten
     return dist, float(N) - slot
 
 
-def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv_tau, nd, K: int, full: bool,
-                diag, j_idx, env, agent, fused: bool = False):
+def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, inv_dt, inv_tau, nd, K: int, full: bool, diag, j_idx,
+                env, agent, fused: bool = False):
     """The ``K`` nearest neighbours of every agent and its ORCA lines (orca.md §2-3), in the ``[N, M]``
     layout (``px`` … ``rad``, ``pres``/``stat``/``moving`` masks or None) and the flat ``A = N*M`` one
-    (``ox``, ``oy``, ``r2``, parameters). Returns ``(G, X, valid)``: lines ``[K, 4, A]``, their LP1
-    quantities ``[K, 4, A]`` and the 0/1 mask of used lines ``[K, A]``. Fixed shapes, no host syncs."""
+    (parameters). Returns ``(G, valid)``: lines ``[K, 4, A]`` and the 0/1 mask of used lines ``[K, A]``.
+    Fixed shapes, no host syncs."""
     N, M = px.shape
     A = N * M
     # --- neighbours: squared distances [j, i, m] from raw coordinates, self and absent excluded
@@ -669,19 +644,18 @@ def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv
     if moving is not None:  # frozen agents solve nothing
         valid = valid.mul_(moving.view(1, A))
     G = torch.stack((lpx * valid, lpy * valid, dirx * valid, diry * valid), 1)  # unused: direction 0
-    return G, _lp1_extras(G, r2, ox, oy, False), valid
+    return G, valid
 
 
-def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
-               tau_obst, constants, K: int, full: bool, fused: bool, lazy: bool, trim: bool = False):
-    """Everything of ``_orca_block`` up to LP3, in the flattened ``[N*M]`` layout: neighbours, obstacle and
-    agent ORCA lines and LP2 (``constants``: ``_constants(N, M, device)``; ``lazy`` as in ``_lp2``; ``fused``
-    as in ``_nearest``; ``obst``: the tensors of a flat ``ObstacleSet`` or None, ``tau_obst`` their time
-    horizon; ``trim`` drops the obstacle slots no row uses, a host sync). With ``lazy=False`` and
-    ``trim=False`` the shapes are fixed and nothing syncs with the host, so the stage compiles into one
-    graph. Returns ``(res [2, A], G [L, 4, A], valid [L, A], fail [A], vmax [A], moving [N, M] bool or
-    None)``: the ``L = H + K`` lines are the ``H`` obstacle lines, then the agent lines; ``G``, ``valid``
-    and ``fail`` are None without any line."""
+def _block_lines(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
+                 tau_obst, constants, K: int, full: bool, fused: bool, trim: bool = False):
+    """Everything of ``_orca_block`` up to the linear programs, in the flattened ``[N*M]`` layout:
+    neighbours, obstacle and agent ORCA lines and LP2's start (``constants``: ``_constants(N, M, device)``;
+    ``fused`` as in ``_nearest``; ``obst``: the tensors of a flat ``ObstacleSet`` or None, ``tau_obst`` their
+    time horizon; ``trim`` drops the obstacle slots no row uses, a host sync). With ``trim=False`` the shapes
+    are fixed and nothing syncs with the host. Returns ``(res [2, A], G [L, 4, A], valid [L, A], vmax [A],
+    moving [N, M] bool or None, ox [A], oy [A])``: the ``L = H + K`` lines are the ``H`` obstacle lines,
+    then the agent lines (``G`` and ``valid`` None without any line), ``(ox, oy)`` the preferred velocity."""
     M, N = radius.shape
     A = N * M
     inv_dt = _agent_nm(dt, M, N).reciprocal()
@@ -715,9 +689,9 @@ def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd
     res = torch.stack((_pick(over, (ox * inv_o) * vmax, ox, not_over),
                        _pick(over, (oy * inv_o) * vmax, oy, not_over)))
     if K == 0 and obst is None:
-        return res, None, None, None, vmax, moving
-    G, X, valid = _orca_lines(px, py, vx, vy, rad, pres, stat, moving, ox, oy, r2, inv_dt, inv_tau, nd, K,
-                              full, *constants, fused=fused)
+        return res, None, None, vmax, moving, ox, oy
+    G, valid = _orca_lines(px, py, vx, vy, rad, pres, stat, moving, inv_dt, inv_tau, nd, K, full, *constants,
+                           fused=fused)
     if obst is not None:
         mov = None if moving is None else moving.to(torch.float32)
         tau_o = _agent_nm(tau_obst, M, N)
@@ -725,17 +699,40 @@ def _block_lp2(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd
                                      tau_o if tau_o.dim() == 0 else tau_o.view(N, M), ObstacleSet(*obst), mov,
                                      trim)
         G = torch.cat((Go, G))
-        X = torch.cat((_lp1_extras(Go, r2, ox, oy, False), X))
         valid = torch.cat((valid_o, valid))
-    res, _, fail = _lp2(G, X, res, False, lazy, True)
+    return res, G, valid, vmax, moving, ox, oy
+
+
+def _block_lp2(*args, fused: bool):
+    """``_block_lines`` and LP2, masked (``args`` as there, up to ``full``). Fixed shapes, no host syncs:
+    the stage compiles into one graph. Returns ``(res [2, A], G, valid, fail [A], vmax, moving)`` (``G``,
+    ``valid`` and ``fail`` None without any line)."""
+    res, G, valid, vmax, moving, ox, oy = _block_lines(*args, fused=fused)
+    if G is None:
+        return res, None, None, None, vmax, moving
+    res, _, fail = _lp2(G, _lp1_extras(G, vmax * vmax, ox, oy, False), res, False, True)
     return res, G, valid, fail, vmax, moving
 
 
 @functools.cache
 def _compiled_block_lp2():
-    """``_block_lp2`` (fused, masked) through ``torch.compile``: one graph per block shape (static shapes
-    vectorise better here than symbolic ones)."""
-    return torch.compile(functools.partial(_block_lp2, fused=True, lazy=False), dynamic=False)
+    """``_block_lp2`` (fused) through ``torch.compile``: one graph per block shape (static shapes vectorise
+    better here than symbolic ones)."""
+    return torch.compile(functools.partial(_block_lp2, fused=True), dynamic=False)
+
+
+def _host_lp(res: Tensor, G: Tensor, valid: Tensor, vmax: Tensor, ox: Tensor, oy: Tensor, H: int) -> Tensor:
+    """LP2 and, on the rows where it fails, LP3, eager on the CPU: ``orca_host_lp`` on NumPy views of the
+    ``_block_lines`` results (``H`` obstacle lines first). Returns the result ``[2, A]``."""
+    g, vm = G.numpy(), vmax.numpy()
+    L, _, A = g.shape
+    X = host_lp.lp1_extras(g, vm * vm, ox.numpy(), oy.numpy(), False)
+    r, _, fail = host_lp.lp2(g, X, res.numpy(), False, A * L * L >= _LAZY_MIN, True)
+    idx = (fail < L).nonzero()[0]
+    if idx.size:
+        r[:, idx] = host_lp.lp3(g.take(idx, 2), valid.numpy()[:, idx] > 0, r[:, idx], fail[idx], vm[idx], H,
+                                _LAZY_MIN)
+    return torch.from_numpy(r)
 
 
 def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
@@ -744,28 +741,30 @@ def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, n
     ``obstacles`` a flat ``ObstacleSet`` of these M scenes or shared, or None); ``compiled`` runs the
     compiled stages (``_compiled_block_lp2``, ``_compiled_lp3``)."""
     M, N = radius.shape
-    A = N * M
     host = position.device.type in _HOST_DEVICES
     obst = None if obstacles is None else _obstacle_tensors(obstacles)
     args = (position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
             tau_obst, _constants(N, M, position.device), K, full)
-    if compiled and (K > 0 or obst is not None):
-        res, G, valid, fail, vmax, moving = _compiled_block_lp2()(*args)
+    if host and not (compiled and (K > 0 or obst is not None)):
+        res, G, valid, vmax, moving, ox, oy = _block_lines(*args, fused=False, trim=True)
+        if G is not None and G.shape[0]:
+            res = _host_lp(res, G, valid, vmax, ox, oy, G.shape[0] - K)
     else:
-        L = K + (0 if obstacles is None else obstacles.num_edges)  # at most this many lines
-        lazy = host and A * L * L >= _LAZY_MIN
-        res, G, valid, fail, vmax, moving = _block_lp2(*args, fused=False, lazy=lazy, trim=host)
-    L = 0 if G is None else G.shape[0]
-    if L > 0:  # LP3 on the rows where LP2 failed
-        H = L - K
-        if host:
-            idx = _lt(fail, float(L)).nonzero().squeeze(1)
-            if idx.numel():
-                res.index_copy_(1, idx, _lp3(G.index_select(2, idx), valid.index_select(1, idx),
-                                             res.index_select(1, idx), fail.index_select(0, idx),
-                                             vmax.index_select(0, idx), True, compiled, H))
+        if compiled and (K > 0 or obst is not None):
+            res, G, valid, fail, vmax, moving = _compiled_block_lp2()(*args)
         else:
-            res = _lp3(G, valid, res, fail, vmax, False, compiled, H)
+            res, G, valid, fail, vmax, moving = _block_lp2(*args, fused=False)
+        L = 0 if G is None else G.shape[0]
+        if L > 0:  # LP3 on the rows where LP2 failed
+            H = L - K
+            if host:
+                idx = _lt(fail, float(L)).nonzero().squeeze(1)
+                if idx.numel():
+                    res.index_copy_(1, idx, _lp3(G.index_select(2, idx), valid.index_select(1, idx),
+                                                 res.index_select(1, idx), fail.index_select(0, idx),
+                                                 vmax.index_select(0, idx), True, compiled, H))
+            else:
+                res = _lp3(G, valid, res, fail, vmax, False, compiled, H)
 
     out = res.view(2, N, M)
     if moving is not None:
