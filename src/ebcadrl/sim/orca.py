@@ -26,10 +26,8 @@ Implementation notes (why the code looks the way it does):
 * On the CPU, LP3 runs only on the rows where LP2 failed, and large batches are solved in cache-sized
   blocks. Eager there, the linear programs run on NumPy views of the lines (``orca_host_lp.py``, the same
   float32 arithmetic: a NumPy call costs less than half of an ATen call on their small arrays), solving
-  LP1 only for the rows that violate the current line (gathered), and so do the neighbours and agent lines
-  (``orca_host_lines.py``: one sort for the nearest neighbours, chunks that stay in cache). On other
-  devices the same steps run masked over the whole batch (the torch functions here), so the hot path never
-  syncs with the host.
+  LP1 only for the rows that violate the current line (gathered). On other devices the same steps run
+  masked over the whole batch (the torch functions here), so the hot path never syncs with the host.
 * ``compile=True`` runs the same arithmetic through ``torch.compile`` in two fixed-shape pieces: everything
   up to the end of LP2 (masked, one graph per block shape), and LP3's three stages on the gathered rows
   (masked, dynamic in the number of rows). Only the row gathers between them stay eager. Inductor fuses the
@@ -48,7 +46,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ebcadrl.sim import orca_host_lines as host_lines
 from ebcadrl.sim import orca_host_lp as host_lp
 from ebcadrl.sim.orca_obstacles import ObstacleSet, obstacle_lines, polygon_obstacles
 
@@ -651,12 +648,12 @@ def _orca_lines(px, py, vx, vy, rad, pres, stat, moving, inv_dt, inv_tau, nd, K:
 
 
 def _block_lines(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
-                 tau_obst, constants, K: int, full: bool, fused: bool):
+                 tau_obst, constants, K: int, full: bool, fused: bool, trim: bool = False):
     """Everything of ``_orca_block`` up to the linear programs, in the flattened ``[N*M]`` layout:
     neighbours, obstacle and agent ORCA lines and LP2's start (``constants``: ``_constants(N, M, device)``;
     ``fused`` as in ``_nearest``; ``obst``: the tensors of a flat ``ObstacleSet`` or None, ``tau_obst`` their
-    time horizon). The shapes are fixed and nothing syncs with the host (the eager CPU path runs
-    ``_host_block`` instead). Returns ``(res [2, A], G [L, 4, A], valid [L, A], vmax [A],
+    time horizon; ``trim`` drops the obstacle slots no row uses, a host sync). With ``trim=False`` the shapes
+    are fixed and nothing syncs with the host. Returns ``(res [2, A], G [L, 4, A], valid [L, A], vmax [A],
     moving [N, M] bool or None, ox [A], oy [A])``: the ``L = H + K`` lines are the ``H`` obstacle lines,
     then the agent lines (``G`` and ``valid`` None without any line), ``(ox, oy)`` the preferred velocity."""
     M, N = radius.shape
@@ -700,7 +697,7 @@ def _block_lines(position, velocity, pref_velocity, radius, max_speed, dt, tau, 
         tau_o = _agent_nm(tau_obst, M, N)
         Go, valid_o = obstacle_lines(px, py, vx, vy, rad, vmax.view(N, M),
                                      tau_o if tau_o.dim() == 0 else tau_o.view(N, M), ObstacleSet(*obst), mov,
-                                     False)
+                                     trim)
         G = torch.cat((Go, G))
         valid = torch.cat((valid_o, valid))
     return res, G, valid, vmax, moving, ox, oy
@@ -724,37 +721,18 @@ def _compiled_block_lp2():
     return torch.compile(functools.partial(_block_lp2, fused=True), dynamic=False)
 
 
-def _host_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
-                tau_obst, K: int, full: bool) -> tuple[Tensor, Tensor | None]:
-    """``_orca_block``'s eager CPU path on NumPy views: ``orca_host_lines`` (neighbours, agent lines, LP2's
-    start), the obstacle lines (torch, trimmed), then ``orca_host_lp``'s LP2 and, on the rows where it
-    fails, LP3. Returns ``(res [2, A], moving [N, M] bool or None)``."""
-    M, N = radius.shape
-    arrays = (None if t is None else t.numpy()
-              for t in (position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present))
-    res, G, valid, vmax, moving, ox, oy, nm = host_lines.block_lines(*arrays, K, full)
-    H = 0
-    if obst is not None:
-        mov = None if moving is None else torch.from_numpy(moving.astype(np.float32))
-        tau_o = _agent_nm(tau_obst, M, N)
-        px, py, vx, vy, rad = (torch.from_numpy(t) for t in nm)
-        Go, valid_o = obstacle_lines(px, py, vx, vy, rad, torch.from_numpy(vmax).view(N, M),
-                                     tau_o if tau_o.dim() == 0 else tau_o.view(N, M), ObstacleSet(*obst), mov,
-                                     True)
-        H = Go.shape[0]
-        if H:
-            G = Go.numpy() if G is None else np.concatenate((Go.numpy(), G))
-            valid = valid_o.numpy() > 0 if valid is None else np.concatenate((valid_o.numpy() > 0, valid))
-    moving = None if moving is None else torch.from_numpy(moving)
-    if G is None or not G.shape[0]:
-        return torch.from_numpy(res), moving
-    L, _, A = G.shape
-    X = host_lp.lp1_extras(G, vmax * vmax, ox, oy, False)
-    r, _, fail = host_lp.lp2(G, X, res, False, A * L * L >= _LAZY_MIN, True)
+def _host_lp(res: Tensor, G: Tensor, valid: Tensor, vmax: Tensor, ox: Tensor, oy: Tensor, H: int) -> Tensor:
+    """LP2 and, on the rows where it fails, LP3, eager on the CPU: ``orca_host_lp`` on NumPy views of the
+    ``_block_lines`` results (``H`` obstacle lines first). Returns the result ``[2, A]``."""
+    g, vm = G.numpy(), vmax.numpy()
+    L, _, A = g.shape
+    X = host_lp.lp1_extras(g, vm * vm, ox.numpy(), oy.numpy(), False)
+    r, _, fail = host_lp.lp2(g, X, res.numpy(), False, A * L * L >= _LAZY_MIN, True)
     idx = (fail < L).nonzero()[0]
     if idx.size:
-        r[:, idx] = host_lp.lp3(G.take(idx, 2), valid[:, idx], r[:, idx], fail[idx], vmax[idx], H, _LAZY_MIN)
-    return torch.from_numpy(r), moving
+        r[:, idx] = host_lp.lp3(g.take(idx, 2), valid.numpy()[:, idx] > 0, r[:, idx], fail[idx], vm[idx], H,
+                                _LAZY_MIN)
+    return torch.from_numpy(r)
 
 
 def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present,
@@ -768,7 +746,9 @@ def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, n
     args = (position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
             tau_obst, _constants(N, M, position.device), K, full)
     if host and not (compiled and (K > 0 or obst is not None)):
-        res, moving = _host_block(*args[:12], K, full)
+        res, G, valid, vmax, moving, ox, oy = _block_lines(*args, fused=False, trim=True)
+        if G is not None and G.shape[0]:
+            res = _host_lp(res, G, valid, vmax, ox, oy, G.shape[0] - K)
     else:
         if compiled and (K > 0 or obst is not None):
             res, G, valid, fail, vmax, moving = _compiled_block_lp2()(*args)
