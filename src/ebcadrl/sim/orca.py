@@ -745,15 +745,14 @@ def _orca_block(position, velocity, pref_velocity, radius, max_speed, dt, tau, n
     obst = None if obstacles is None else _obstacle_tensors(obstacles)
     args = (position, velocity, pref_velocity, radius, max_speed, dt, tau, nd, static, present, obst,
             tau_obst, _constants(N, M, position.device), K, full)
-    if host and not (compiled and (K > 0 or obst is not None)):
+    graph = compiled and (K > 0 or obst is not None)  # a step without lines has nothing to compile
+    if host and not graph:
         res, G, valid, vmax, moving, ox, oy = _block_lines(*args, fused=False, trim=True)
         if G is not None and G.shape[0]:
             res = _host_lp(res, G, valid, vmax, ox, oy, G.shape[0] - K)
     else:
-        if compiled and (K > 0 or obst is not None):
-            res, G, valid, fail, vmax, moving = _compiled_block_lp2()(*args)
-        else:
-            res, G, valid, fail, vmax, moving = _block_lp2(*args, fused=False)
+        stage = _compiled_block_lp2() if graph else functools.partial(_block_lp2, fused=False)
+        res, G, valid, fail, vmax, moving = stage(*args)
         L = 0 if G is None else G.shape[0]
         if L > 0:  # LP3 on the rows where LP2 failed
             H = L - K
