@@ -2,6 +2,8 @@
 PY     := .venv/bin/python
 VENV   := .venv/.installed
 ARGS   ?=
+# pytest workers of `make test` (pytest-xdist): CI's machines have 2 cores
+TEST_JOBS ?= 2
 
 .PHONY: setup test test-slow lint bench train clean
 
@@ -15,7 +17,7 @@ setup: $(VENV)
 
 test: $(VENV)
 	.venv/bin/lint-imports --no-cache
-	OMP_NUM_THREADS=1 WANDB_MODE=disabled $(PY) -m pytest -q $(ARGS)
+	OMP_NUM_THREADS=1 WANDB_MODE=disabled $(PY) -m pytest -q -n $(TEST_JOBS) --dist loadgroup $(ARGS)
 
 test-slow: $(VENV)
 	OMP_NUM_THREADS=1 WANDB_MODE=disabled $(PY) -m pytest -q -m slow $(ARGS)

@@ -51,6 +51,14 @@ def reward_sweep(tmp_path_factory, wandb_local_dirs) -> tuple[Path, str]:
                            sweep=("reward.collision.child=-1,-4", "reward.collision.bicycle=-1,-2"))
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``make test`` runs two workers, ``--dist loadgroup``) the tests of the shared
+    ``reward_sweep`` share one worker, so that its multirun runs once, not once per worker."""
+    for item in items:
+        if "reward_sweep" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("reward_sweep"))
+
+
 @pytest.fixture(scope="session", autouse=True)
 def wandb_local_dirs(tmp_path_factory) -> None:
     """W&B's staging (tables, model artifacts) and cache in a temporary folder, never the home folder;
