@@ -23,7 +23,7 @@ from ebcadrl.bench.budget import alarm, budgeted, section_deadline
 from ebcadrl.bench.cli import build_parser, main, options_from_args
 from ebcadrl.bench.lookahead import bench_lookahead, lookahead_variants
 from ebcadrl.bench.roof import sarl_backward_shapes, sarl_flops, sarl_layer_shapes, sarl_update_flops
-from ebcadrl.bench.train import schedule_epsilons, train_config, whole_run_record
+from ebcadrl.bench.train import QUICK_UPDATES_PER_EPISODE, schedule_epsilons, train_config, whole_run_record
 from ebcadrl.config import Config
 from ebcadrl.models import SARL
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
@@ -155,28 +155,6 @@ def test_lookahead_through_the_amx_kernel():
     assert records[1]["roof_fraction"] == pytest.approx(records[1]["value"] / records[1]["roof_gflops"])
 
 
-def test_train_quick(tmp_path):
-    records = run_main(tmp_path, "train", "--quick", "--epsilon", "0.2")
-    check_records(records, {"updates_per_s", "update_gflops", "update_matmul_roof_gflops",
-                            "train_env_steps_per_s"})
-    updates, gflops, roof = (next(r for r in records if r["name"] == name)
-                             for name in ("updates_per_s", "update_gflops", "update_matmul_roof_gflops"))
-    assert updates["batch"] == 100 and updates["labels"] == "store" and updates["replay_size"] == 2000
-    # the achieved rate is the update's FLOPs at the measured rate; its roof share sits beside it
-    assert gflops["value"] == pytest.approx(gflops["flops_per_update"] * updates["value"] / 1e9)
-    assert gflops["roof_gflops"] == roof["value"] and 0 < gflops["roof_fraction"]
-    assert gflops["flops_per_update"] == sarl_update_flops(SARL(17), 100, gflops["entities"])[1]
-    loop = next(r for r in records if r["name"] == "train_env_steps_per_s")
-    assert loop["acting_s"] > 0 and loop["updating_s"] > 0 and loop["episodes"] >= 1
-    assert loop["updates"] == loop["episodes"] * loop["updates_per_episode"]
-    assert loop["value"] == pytest.approx(loop["env_steps"] / (loop["acting_s"] + loop["updating_s"]))
-    assert loop["steps_per_episode"] == pytest.approx(loop["env_steps"] / loop["episodes"])
-    # the records carry the precision --precision auto chose here
-    auto = "float32" if bfloat16_unsupported(torch.device("cpu")) else "bfloat16"
-    assert loop["weights"] == "random" and loop["precision"] == loop["update_precision"] == auto
-    assert loop["epsilon"] == pytest.approx(0.2)  # --epsilon fixes the loop's exploration rate
-
-
 def test_train_config_follows_the_schedule_unless_epsilon_is_given():
     default = options_from_args(build_parser().parse_args(["train"]))
     cfg = train_config(default, num_envs=4)
@@ -187,19 +165,40 @@ def test_train_config_follows_the_schedule_unless_epsilon_is_given():
     assert not (cfg.algo.compile or cfg.policy.compile)
     compiled = train_config(options_from_args(build_parser().parse_args(["train", "--compile"])), num_envs=4)
     assert compiled.algo.compile and compiled.policy.compile  # --compile: the updates and the acting
+    assert cfg.algo.updates_per_episode == Config().algo.updates_per_episode == 100  # the paper's
+    quick = train_config(options_from_args(build_parser().parse_args(["train", "--quick"])), num_envs=2)
+    assert quick.algo.updates_per_episode == QUICK_UPDATES_PER_EPISODE
 
 
-def test_train_schedule_runs_the_loop_along_the_schedule_and_integrates_it(tmp_path):
-    """``--schedule 2``: loops at ε 0.5 and 0.05 (the decay's ends; each point is a whole training loop,
-    so the inner points' integration is tested on synthetic records below), then the whole run's rate:
-    total steps over total acting + updating seconds of the paper's 50,000 episodes."""
+def test_train_quick_along_the_schedule(tmp_path):
+    """``train --quick --schedule 2``: the updates against their roof, then loops at ε 0.5 and 0.05 (the
+    decay's ends; each point is a whole training loop, so the inner points' integration is tested on
+    synthetic records below), then the whole run's rate: total steps over total acting + updating seconds
+    of the paper's 50,000 episodes."""
     records = run_main(tmp_path, "train", "--quick", "--schedule", "2")
     check_records(records, {"updates_per_s", "update_gflops", "update_matmul_roof_gflops",
                             "train_env_steps_per_s", "train_run_env_steps_per_s"})
+    updates, gflops, roof = (next(r for r in records if r["name"] == name)
+                             for name in ("updates_per_s", "update_gflops", "update_matmul_roof_gflops"))
+    assert updates["batch"] == 100 and updates["labels"] == "store" and updates["replay_size"] == 2000
+    # the achieved rate is the update's FLOPs at the measured rate; its roof share sits beside it
+    assert gflops["value"] == pytest.approx(gflops["flops_per_update"] * updates["value"] / 1e9)
+    assert gflops["roof_gflops"] == roof["value"] and 0 < gflops["roof_fraction"]
+    assert gflops["flops_per_update"] == sarl_update_flops(SARL(17), 100, gflops["entities"])[1]
     loops = [r for r in records if r["name"] == "train_env_steps_per_s"]
-    assert [r["epsilon"] for r in loops] == pytest.approx([0.5, 0.05])
+    assert [r["epsilon"] for r in loops] == pytest.approx([0.5, 0.05])  # the loop's own exploration rate
+    for loop in loops:
+        assert loop["acting_s"] > 0 and loop["updating_s"] > 0 and loop["episodes"] >= 1
+        assert loop["updates_per_episode"] == QUICK_UPDATES_PER_EPISODE
+        assert loop["updates"] == loop["episodes"] * loop["updates_per_episode"]
+        assert loop["value"] == pytest.approx(loop["env_steps"] / (loop["acting_s"] + loop["updating_s"]))
+        assert loop["steps_per_episode"] == pytest.approx(loop["env_steps"] / loop["episodes"])
+        # the records carry the precision --precision auto chose here
+        auto = "float32" if bfloat16_unsupported(torch.device("cpu")) else "bfloat16"
+        assert loop["weights"] == "random" and loop["precision"] == loop["update_precision"] == auto
     run = next(r for r in records if r["name"] == "train_run_env_steps_per_s")
     assert run["epsilons"] == pytest.approx([0.5, 0.05]) and run["episodes"] == 50_000
+    assert run["updates_per_episode"] == QUICK_UPDATES_PER_EPISODE
     hours = run["run_hours"]
     assert run["value"] == pytest.approx(sum_steps(loops) / (hours * 3600))
 
@@ -218,7 +217,7 @@ def test_whole_run_record_integrates_steps_and_seconds_over_the_schedule():
     assert schedule_epsilons(Config(), 2) == pytest.approx([0.5, 0.05])
     assert schedule_epsilons(Config(), 5) == pytest.approx([0.5, 0.3875, 0.275, 0.1625, 0.05])
     common = dict(batch=16, precision="bfloat16", update_precision="bfloat16", compiled=True,
-                  compiled_acting=True, weights="w.pt")
+                  compiled_acting=True, weights="w.pt", updates_per_episode=100)
     loops = [dict(epsilon=0.5, env_steps=1000, episodes=10, acting_s=4.0, updating_s=16.0, **common),
              dict(epsilon=0.05, env_steps=500, episodes=10, acting_s=2.0, updating_s=8.0, **common)]
     run = whole_run_record(loops, Config(), opts)

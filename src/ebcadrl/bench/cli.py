@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batches", type=_int_list, metavar="B,...",
                    help="batch sizes for sim and lookahead (default sim 1,16,256,1024; lookahead 1,16,256)")
     p.add_argument("--quick", action="store_true",
-                   help="short smoke run: small batches, ~0.05 s per measurement, one repeat")
+                   help="short smoke run: small batches, ~0.05 s per measurement, one repeat, a training "
+                        "loop of 10 updates per finished episode (not the paper's 100)")
     p.add_argument("--seconds", type=float, help="seconds per timed repeat (default 1, quick 0.05)")
     p.add_argument("--repeats", type=int, help="timed repeats per measurement, median reported (default 3)")
     p.add_argument("--precision", choices=("auto", *PRECISIONS), default="auto",
@@ -67,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="training envs per training-loop run (default 64,1; quick 2)")
     p.add_argument("--train-seconds", type=float,
                    help="time budget of each training-loop run, acting + updating (default 120, quick 2): "
-                        "each finished episode brings its 100 updates at once, so a steady rate needs a "
+                        "each finished episode brings its 100 updates (quick 10) at once, so a steady rate needs a "
                         "window that many episodes finish in")
     p.add_argument("--replay-fill", type=int,
                    help="replay transitions while timing updates (default 100000 = capacity; quick 2000)")

@@ -21,6 +21,8 @@ from ebcadrl.config import Config
 from ebcadrl.models.sarl import SARL
 from ebcadrl.training.builders import build_trainer
 
+QUICK_UPDATES_PER_EPISODE = 10  # --quick's training loop (the paper's 100 under the defaults)
+
 
 class _BudgetReached(Exception):
     """Raised by ``_BudgetProbe`` to end ``Trainer.reinforcement`` once its time budget is spent."""
@@ -72,7 +74,7 @@ class _BudgetProbe:
 
 def train_config(opts: BenchOptions, num_envs: int) -> Config:
     """The EB-CADRL training config (the paper's network, reward, batch 100, 100 updates per finished
-    episode, store-time labels) with ``num_envs`` training envs, acting in ``opts.precision`` and
+    episode, ``QUICK_UPDATES_PER_EPISODE`` under ``--quick``, store-time labels) with ``num_envs`` training envs, acting in ``opts.precision`` and
     updating in ``opts.update_precision`` (both compiled with ``opts.compile``), a tiny imitation phase (one
     demonstration per env, one epoch; no fitting when ``opts.weights`` gives the network's start), no
     logger, logging after every finished episode, and validation/checkpoints pushed out of reach.
@@ -90,6 +92,8 @@ def train_config(opts: BenchOptions, num_envs: int) -> Config:
     cfg.policy.compile = opts.compile
     cfg.model.init_from = opts.weights
     cfg.algo.labels = "store"
+    if opts.quick:  # a smoke run: the paper's 100 updates per episode are most of a quick loop's time
+        cfg.algo.updates_per_episode = QUICK_UPDATES_PER_EPISODE
     cfg.algo.il_episodes = num_envs
     cfg.algo.il_epochs = 0 if opts.weights else 1
     if opts.epsilon is not None:
@@ -218,7 +222,8 @@ def whole_run_record(loops: Sequence[dict], cfg: Config, opts: BenchOptions) -> 
                   compiled=loops[0]["compiled"], compiled_acting=loops[0]["compiled_acting"],
                   epsilons=[r["epsilon"] for r in loops], steps_per_episode_at=steps,
                   seconds_per_episode_at=seconds, episodes=a.episodes, decay_episodes=decay,
-                  run_hours=total_s / 3600, weights=loops[0]["weights"])
+                  run_hours=total_s / 3600, weights=loops[0]["weights"],
+                  updates_per_episode=loops[0]["updates_per_episode"])
 
 
 def run_train(opts: BenchOptions) -> list[dict]:
