@@ -177,7 +177,7 @@ logger:
   log_model: true
 trainer:
   device: auto
-  threads: 1
+  threads: 2
   num_workers: 1
   steps_per_batch: 1
   eval_num_envs: 100
