@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import ebcadrl.sim.orca as orca_mod
@@ -344,21 +344,32 @@ def test_per_agent_parameters_broadcast():
 
 @settings(max_examples=25, deadline=None)
 @given(n=st.integers(1, 7), batch=st.integers(1, 3), k=st.integers(0, 8), seed=st.integers(0, 10_000))
-def test_property_finite_bounded_and_row_independent(n, batch, k, seed):
+@example(n=7, batch=3, k=3, seed=134)
+def test_property_finite_rvo2_arithmetic_and_row_independent(n, batch, k, seed):
     p, v, pref, radius, vmax, static = _random_state(batch, n, seed)
     present = torch.rand(batch, n, generator=torch.Generator().manual_seed(seed + 1)) < 0.85
     out = _orca(p, v, pref, radius, vmax, static=static, present=present, max_neighbors=k)
     assert torch.isfinite(out).all()
-    # LP2 and LP3 stay in the speed disc up to float32 rounding of the line/disc intersection: where a
-    # line grazes the disc (discriminant near 0 in LP1) RVO2 itself overshoots by up to ~6e-5 relative
-    # (hypothesis found n=5, batch=3, k=4, seed=328: 0.57867289 vs 0.57865214; the scalar RVO2
-    # restatement above gives the same bits), so the bound is 1e-4 relative.
-    assert (out.norm(dim=-1) <= vmax * (1 + 1e-4)).all()
     assert torch.equal(out[~present | static], torch.zeros(int((~present | static).sum()), 2))
     for b in range(batch):
         row = _orca(p[b], v[b], pref[b], radius[b], vmax[b], static=static[b], present=present[b],
                     max_neighbors=k)
         assert torch.equal(row, out[b])
+        # RVO2's float32 arithmetic (the scalar restatement below; absent agents are nobody's neighbour,
+        # so they are left out of it): the same bits
+        m = present[b]
+        ref, in_lp3 = _scalar_orca(*(t[b][m].numpy() for t in (p, v, pref, radius, vmax, static)),
+                                   0.25, 10.0, k, 5.0)
+        assert np.array_equal(ref, out[b][m].numpy()), (b, np.abs(ref - out[b][m].numpy()).max())
+        # LP2 keeps inside the speed disc up to float32 rounding of a line/disc intersection: where a line
+        # grazes the disc RVO2 itself overshoots by up to ~6e-5 relative (hypothesis found n=5, batch=3,
+        # k=4, seed=328: 0.57867289 vs 0.57865214), hence 1e-4. LP3 has no such bound: two nearly parallel
+        # lines meet far away, and LP1's discriminant on a projected line through a point |q| from the
+        # origin loses ~eps·|q|² to cancellation. The example above (row 2, agent 6: a projected line
+        # 236 m out) ends at 1.0023 × max speed, as RVO2 itself does (pyrvo, the same inputs with
+        # static_responsibility="half", gives the same bits), so LP3's agents are held to the bits alone.
+        speed, bound = out[b][m].norm(dim=-1), vmax[b][m] * (1 + 1e-4)
+        assert (speed[torch.from_numpy(~in_lp3)] <= bound[torch.from_numpy(~in_lp3)]).all()
 
 
 def test_benchmark_records():
@@ -451,12 +462,13 @@ def _lp3(lines, begin, radius, res):
 
 
 def _scalar_orca(p, v, pref, radius, vmax, static, time_step, neighbor_dist, max_neighbors, time_horizon):
-    """One step of one environment, ``static_responsibility="full"``; returns velocities and #LP3 agents."""
+    """One step of one environment, ``static_responsibility="full"``; returns the velocities ``[n, 2]`` and
+    which agents LP3 solved (``[n]`` bool)."""
     n = len(p)
     out = np.zeros((n, 2), dtype=F)
     inv_tau, inv_dt = F(F(1) / F(time_horizon)), F(F(1) / F(time_step))
     v = np.where(static[:, None], F(0), v).astype(F)
-    lp3_agents = 0
+    in_lp3 = np.zeros(n, dtype=bool)
     for a in range(n):
         if static[a]:
             continue
@@ -498,9 +510,9 @@ def _scalar_orca(p, v, pref, radius, vmax, static, time_step, neighbor_dist, max
         count, res = _lp2(lines, vmax[a], (F(pref[a, 0]), F(pref[a, 1])), False)
         if count < len(lines):
             res = _lp3(lines, count, vmax[a], res)
-            lp3_agents += 1
+            in_lp3[a] = True
         out[a] = res
-    return out, lp3_agents
+    return out, in_lp3
 
 
 def test_matches_scalar_restatement_with_full_responsibility(mode):
@@ -513,8 +525,8 @@ def test_matches_scalar_restatement_with_full_responsibility(mode):
         if k >= 6:  # once the crowd has closed in
             for b in range(3):
                 row = (t[b].numpy() for t in (p, v, pref, sc["radius"], sc["v_pref"], sc["static"]))
-                ref, n_lp3 = _scalar_orca(*row, 0.25, 10.0, 10, 5.0)
+                ref, in_lp3 = _scalar_orca(*row, 0.25, 10.0, 10, 5.0)
                 assert np.array_equal(ref, new_v[b].numpy()), (k, b)
-                lp3_agents += n_lp3
+                lp3_agents += int(in_lp3.sum())
         p, v = p + new_v * 0.25, new_v
     assert lp3_agents > 0  # the infeasible case was exercised
