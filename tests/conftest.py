@@ -10,6 +10,7 @@ import torch
 
 import ebcadrl.sim.orca as orca_mod
 from ebcadrl.models.kernels.sarl_amx import amx_unavailable
+from ebcadrl.sim.orca_c import c_kernel_unavailable
 
 torch.set_num_threads(1)
 
@@ -69,19 +70,25 @@ def wandb_local_dirs(tmp_path_factory) -> None:
         os.environ.setdefault(var, str(root / sub))
 
 
-# ORCA's solver has three code paths that must give the same bits: LP1 solved up front for all rows
-# ("dense", small problems), LP1 solved lazily on gathered rows ("lazy", large problems on the CPU) and
-# the sync-free masked path used on accelerators ("device").
-ORCA_MODES = ["dense", "lazy", "device"]
+# ORCA's solver has four code paths that must give the same bits: the C loop (``orca_c``, what the CPU
+# runs by default), LP1 solved up front for all rows ("dense", small problems), LP1 solved lazily on
+# gathered rows ("lazy", large problems on the CPU) and the sync-free masked path used on accelerators
+# ("device").
+ORCA_MODES = ["c", "dense", "lazy", "device"]
 
 
 @pytest.fixture(params=ORCA_MODES)
 def mode(request, monkeypatch):
     """Runs a test once per ORCA code path (``ORCA_MODES``)."""
+    if request.param == "c":
+        if c_kernel_unavailable() is not None:
+            pytest.skip(f"the C ORCA step cannot run here: {c_kernel_unavailable()}")
+    else:
+        monkeypatch.setattr(orca_mod, "_AUTO_C", False)
     if request.param == "dense":
         monkeypatch.setattr(orca_mod, "_LAZY_MIN", 1 << 60)
     elif request.param == "lazy":
         monkeypatch.setattr(orca_mod, "_LAZY_MIN", 0)
-    else:
+    elif request.param == "device":
         monkeypatch.setattr(orca_mod, "_HOST_DEVICES", ())
     return request.param

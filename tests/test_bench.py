@@ -89,6 +89,9 @@ def test_sim_quick_as_module(tmp_path):
     orca = [r for r in records if r["name"] == "orca_agent_steps_per_s"]
     assert all(r["rvo2"] == rvo2["value"] and r["vs_rvo2"] == pytest.approx(r["value"] / rvo2["value"])
                for r in orca)
+    # the C step and eager torch, each at both batch sizes, named in the table
+    assert sorted((r["kernel"], r["batch"]) for r in orca) == [("c", 1), ("c", 4), ("torch", 1), ("torch", 4)]
+    assert "the C step" in proc.stdout
     assert all(r["vs_b1"] > 0 for r in records)  # every row has its B = 1 figure beside it
 
 

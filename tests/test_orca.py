@@ -81,16 +81,16 @@ def data_final_position(data):
 
 @pytest.mark.slow  # ~2 min of compiling on a cold Inductor cache; the crowd test covers the env's path
 def test_compiled_step_gives_the_same_bits(orca_reference):
-    """``compile=True`` (the step through torch.compile) changes no bit: RVO2's 27-entity scene for 40
-    free steps (per-agent parameters, static discs with half responsibility), a graph variant of its own
-    (the env passes scalar parameters)."""
+    """``compile=True`` (the torch step through torch.compile) changes no bit: RVO2's 27-entity scene for
+    40 free steps (per-agent parameters, static discs with half responsibility), a graph variant of its
+    own (the env passes scalar parameters), against the default step and RVO2's trajectory."""
     data, s = _load(orca_reference, "square_crossing_24_static_3")
     dt = data["timeStep"]
     p, v = s["position"].clone(), s["velocity"].clone()
     q, w = p.clone(), v.clone()
     for pref, _, _ in _steps(data):
         v = _step(s, p, v, pref, dt)
-        w = _step(s, q, w, pref, dt, compile=True)
+        w = _step(s, q, w, pref, dt, compile=True, kernel="torch")
         assert torch.equal(w, v)
         p, q = p + v * dt, q + w * dt
     assert torch.equal(q, data_final_position(data))  # and both are RVO2's trajectory
@@ -114,8 +114,9 @@ def test_compiled_step_gives_the_same_bits_on_a_crowd(monkeypatch):
         if step == 8:
             monkeypatch.setattr(orca_mod, "_PAIRS_MIN", 1)
         pref = preferred_velocity(p, scene["goal"], scene["v_pref"], 0.25)
-        eager = orca_velocities(p, v, pref, scene["radius"], scene["v_pref"], **kw)
-        compiled = orca_velocities(p, v, pref, scene["radius"], scene["v_pref"], **kw, compile=True)
+        eager = orca_velocities(p, v, pref, scene["radius"], scene["v_pref"], **kw, kernel="torch")
+        compiled = orca_velocities(p, v, pref, scene["radius"], scene["v_pref"], **kw, kernel="torch",
+                                   compile=True)
         assert torch.equal(compiled, eager), f"step {step}"
         lp3_rows += int((eager.norm(dim=-1) < pref.norm(dim=-1) - 1e-3).sum())
         p, v = p + eager * 0.25, eager
@@ -163,13 +164,15 @@ def _orca(p, v, pref, radius, vmax, static=None, present=None, **kw):
 
 
 def test_paths_agree_on_crowded_scene(monkeypatch):
-    """The benchmark scene (LP3 on many rows) gives identical bits on all code paths and block sizes."""
+    """The benchmark scene (LP3 on many rows) gives identical bits on all code paths and block sizes, the C
+    step's among them."""
     sc = default_scene(6, seed=3)
     p, v = sc["position"], torch.zeros_like(sc["position"])
     args = (sc["radius"], sc["v_pref"])
     outs = {}
-    paths = {"dense": {"_LAZY_MIN": 1 << 60}, "lazy": {"_LAZY_MIN": 0}, "device": {"_HOST_DEVICES": ()},
-             "blocks": {"_BLOCK_AGENTS": 40, "_LAZY_MIN": 0}}
+    torch_paths = {"dense": {"_LAZY_MIN": 1 << 60}, "lazy": {"_LAZY_MIN": 0}, "device": {"_HOST_DEVICES": ()},
+                   "blocks": {"_BLOCK_AGENTS": 40, "_LAZY_MIN": 0}}
+    paths = {"c": {}, **{name: {**attrs, "_AUTO_C": False} for name, attrs in torch_paths.items()}}
     for name, attrs in paths.items():
         with monkeypatch.context() as m:
             for k, val in attrs.items():
@@ -348,12 +351,14 @@ def test_per_agent_parameters_broadcast():
 def test_property_finite_rvo2_arithmetic_and_row_independent(n, batch, k, seed):
     p, v, pref, radius, vmax, static = _random_state(batch, n, seed)
     present = torch.rand(batch, n, generator=torch.Generator().manual_seed(seed + 1)) < 0.85
-    out = _orca(p, v, pref, radius, vmax, static=static, present=present, max_neighbors=k)
+    out = _orca(p, v, pref, radius, vmax, static=static, present=present, max_neighbors=k, kernel="torch")
+    assert torch.equal(_orca(p, v, pref, radius, vmax, static=static, present=present, max_neighbors=k,
+                             kernel="c"), out)
     assert torch.isfinite(out).all()
     assert torch.equal(out[~present | static], torch.zeros(int((~present | static).sum()), 2))
     for b in range(batch):
         row = _orca(p[b], v[b], pref[b], radius[b], vmax[b], static=static[b], present=present[b],
-                    max_neighbors=k)
+                    max_neighbors=k, kernel="torch")
         assert torch.equal(row, out[b])
         # RVO2's float32 arithmetic (the scalar restatement below; absent agents are nobody's neighbour,
         # so they are left out of it): the same bits
@@ -375,8 +380,10 @@ def test_property_finite_rvo2_arithmetic_and_row_independent(n, batch, k, seed):
 def test_benchmark_records():
     recs = benchmark_orca(batch_sizes=(2,), steps=1, warmup=1, repeats=1)
     assert recs == [{"name": "orca_agent_steps_per_s", "batch": 2, "value": recs[0]["value"],
-                     "unit": "agent-steps/s", "device": "cpu", "compiled": False}]
+                     "unit": "agent-steps/s", "device": "cpu", "compiled": False, "kernel": "c"}]
     assert recs[0]["value"] > 0
+    (rec,) = benchmark_orca(batch_sizes=(2,), steps=1, warmup=1, repeats=1, kernel="torch")
+    assert rec["kernel"] == "torch" and rec["value"] > 0
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -530,3 +537,69 @@ def test_matches_scalar_restatement_with_full_responsibility(mode):
                 lp3_agents += int(in_lp3.sum())
         p, v = p + new_v * 0.25, new_v
     assert lp3_agents > 0  # the infeasible case was exercised
+
+
+@pytest.mark.parametrize("responsibility", ["full", "half"])
+def test_c_step_gives_the_torch_bits(responsibility):
+    """The C step (``kernel="c"``) equals the torch step bit for bit on random scenes of 2-40 agents
+    with absent agents, static discs, K from 0 to 12, per-agent time steps, horizons and neighbour
+    distances (short ones, so that the range test matters), and two leading batch dims."""
+    rows = 0
+    for seed in range(60):
+        g = torch.Generator().manual_seed(seed)
+        n = 2 + seed % 39
+        p, v, pref, radius, vmax, static = _random_state(4, n, seed)
+        present = torch.rand(4, n, generator=g) < 0.85
+        kw = dict(time_step=0.1 + 0.3 * torch.rand(4, n, generator=g), max_neighbors=seed % 13,
+                  neighbor_dist=0.5 + 4 * torch.rand(4, n, generator=g),
+                  time_horizon=1 + 5 * torch.rand(4, n, generator=g), static=static, present=present,
+                  static_responsibility=responsibility)
+        shape = (2, 2, n)
+        args = [t.reshape(*shape, *t.shape[2:]) for t in (p, v, pref, radius, vmax)]
+        kw = {k: t.reshape(shape) if isinstance(t, torch.Tensor) else t for k, t in kw.items()}
+        out = orca_velocities(*args, **kw, kernel="c")
+        assert torch.equal(out, orca_velocities(*args, **kw, kernel="torch")), seed
+        rows += 4
+    assert rows == 240
+
+
+def test_c_step_follows_the_crowd_and_rvo2(orca_reference):
+    """Along RVO2's own 27-entity trajectory (per-agent parameters, half responsibility) the C step gives
+    RVO2's final positions, and along 30 steps of 64 crowded scenes it gives the torch step's bits."""
+    data, s = _load(orca_reference, "square_crossing_24_static_3")
+    dt = data["timeStep"]
+    p, v = s["position"].clone(), s["velocity"].clone()
+    for pref, _, _ in _steps(data):
+        v = _step(s, p, v, pref, dt, kernel="c")
+        p = p + v * dt
+    assert torch.equal(p, data_final_position(data))
+    sc = default_scene(64, seed=5)
+    p, v = sc["position"], torch.zeros_like(sc["position"])
+    for _ in range(30):
+        pref = preferred_velocity(p, sc["goal"], sc["v_pref"], 0.25)
+        c = _orca(p, v, pref, sc["radius"], sc["v_pref"], static=sc["static"], kernel="c")
+        torch_step = _orca(p, v, pref, sc["radius"], sc["v_pref"], static=sc["static"], kernel="torch")
+        assert torch.equal(c, torch_step)
+        p, v = p + c * 0.25, c
+
+
+def test_kernel_choice_and_its_errors(monkeypatch):
+    """``kernel="auto"`` takes the C step on the CPU without obstacles (whatever ``compile`` says), the
+    torch step otherwise; ``kernel="c"`` where it cannot run and an unknown kernel are refused, saying
+    why."""
+    p, v, pref, radius, vmax, static = _random_state(2, 5, seed=1)
+    calls = []
+    real = orca_mod.orca_step_c
+    monkeypatch.setattr(orca_mod, "orca_step_c", lambda *a: calls.append(1) or real(*a))
+    _orca(p, v, pref, radius, vmax, static=static)
+    _orca(p, v, pref, radius, vmax, static=static, compile=True)  # compile serves the torch step
+    assert calls == [1, 1]
+    _orca(p, v, pref, radius, vmax, static=static, kernel="torch")
+    square = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
+    walls = orca_mod.polygon_obstacles(torch.tensor([square]))  # one set, shared by both scenes
+    _orca(p, v, pref, radius, vmax, obstacles=walls, time_horizon_obst=5.0)
+    assert calls == [1, 1]
+    with pytest.raises(ValueError, match="no polygon obstacles"):
+        _orca(p, v, pref, radius, vmax, obstacles=walls, time_horizon_obst=5.0, kernel="c")
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        _orca(p, v, pref, radius, vmax, kernel="fortran")

@@ -29,13 +29,13 @@ def installed(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     return target, env
 
 
-def test_the_wheel_holds_the_configs_the_kernel_source_and_the_console_scripts(installed):
+def test_the_wheel_holds_the_configs_the_kernel_sources_and_the_console_scripts(installed):
     target, _ = installed
     (wheel,) = (target.parent / "dist").glob("ebcadrl-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "ebcadrl/conf/config.yaml" in names and "ebcadrl/conf/experiment/eb_cadrl.yaml" in names
     assert "ebcadrl/conf/recipe/fast.yaml" in names and "ebcadrl/py.typed" in names
-    assert "ebcadrl/models/kernels/sarl_amx.c" in names
+    assert "ebcadrl/models/kernels/sarl_amx.c" in names and "ebcadrl/sim/orca_c.c" in names
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     scripts = zipfile.ZipFile(wheel).read(entry_points).decode()
     for name in ("train", "evaluate", "render", "report", "bench", "dashboard"):  # a module or a package's

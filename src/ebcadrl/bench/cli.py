@@ -68,8 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="training envs per training-loop run (default 64,1; quick 2)")
     p.add_argument("--train-seconds", type=float,
                    help="time budget of each training-loop run, acting + updating (default 120, quick 2): "
-                        "each finished episode brings its 100 updates (quick 10) at once, so a steady rate needs a "
-                        "window that many episodes finish in")
+                        "each finished episode brings its 100 updates (quick 10) at once, so a steady rate "
+                        "needs a window that many episodes finish in")
     p.add_argument("--replay-fill", type=int,
                    help="replay transitions while timing updates (default 100000 = capacity; quick 2000)")
     p.add_argument("--eval-envs", type=_int_list, metavar="B,...",

@@ -37,10 +37,11 @@ def _plain_note(rec: dict) -> str:
     if rec["name"] == "rvo2_agent_steps_per_s":
         return "RVO2 itself (pyrvo): one core, doStep only"
     if "vs_rvo2" in rec:
-        lines = ", compiled" if rec.get("compiled") else ""
+        step = {"c": ", the C step"}.get(rec.get("kernel"), ", torch, compiled" if rec.get("compiled") else
+                                          ", torch")
         if math.isnan(rec["vs_rvo2"]):
-            return f"RVO2 not timed in this run{lines}"
-        return f"×{rec['vs_rvo2']:.2f} RVO2 (same run){lines}"
+            return f"RVO2 not timed in this run{step}"
+        return f"×{rec['vs_rvo2']:.2f} RVO2 (same run){step}"
     if "roof_fraction" in rec:
         inside = f"; {rec['network_gflops']:.3g} inside the network" if "network_gflops" in rec else ""
         return f"{rec['roof_fraction']:.0%} of mm roof{inside}"

@@ -1,4 +1,5 @@
-"""``bench sim``: RVO2 itself, batched ORCA agent-steps/s and ``CrowdNavEnv`` env-steps/s over B."""
+"""``bench sim``: RVO2 itself, batched ORCA agent-steps/s (the C step, eager and compiled torch) and
+``CrowdNavEnv`` env-steps/s over B."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from ebcadrl.bench.budget import budgeted
 from ebcadrl.bench.options import BenchOptions
 from ebcadrl.bench.timing import progress, record, time_rate
 from ebcadrl.config import Config
+from ebcadrl.sim.orca import orca_kernel
 from ebcadrl.sim.orca_bench import benchmark_orca, benchmark_rvo2, rvo2_unavailable
 from ebcadrl.training.builders import make_env
 
@@ -36,23 +38,35 @@ def bench_rvo2(opts: BenchOptions) -> dict:
                   threads_used=1)
 
 
-def bench_orca(batch: int, opts: BenchOptions, compile: bool = False, rvo2: float = math.nan) -> dict:
+def bench_orca(batch: int, opts: BenchOptions, kernel: str = "torch", compile: bool = False,
+               rvo2: float = math.nan) -> dict:
     """ORCA agent-steps/s (one agent-step: one of the 27 entities advanced by one 0.25 s step) of
     ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``.
-    ``compile``: with the compiled step (``orca_velocities(compile=True)``); ``rvo2``: RVO2's
-    agent-steps/s measured in this run (``vs_rvo2`` is the ratio; NaN when it was not measured)."""
+    ``kernel``, ``compile``: ``orca_velocities``' (``"c"``: the C step; ``"torch"``, eager or compiled);
+    ``rvo2``: RVO2's agent-steps/s measured in this run (``vs_rvo2`` is the ratio; NaN when it was not
+    measured)."""
     device = str(opts.device)
     warm = max(opts.warmup, 1)
     run = functools.partial(benchmark_orca, (batch,), device=device, threads=None, warmup=warm,
-                            compile=compile)
+                            compile=compile, kernel=kernel)
     calib = run(steps=1)[0]
     per_step_s = batch * ORCA_BENCH_AGENTS / calib["value"]
     steps = max(1, math.ceil(opts.target_s / per_step_s))
     rates = [run(steps=steps)[0]["value"] for _ in range(opts.repeats)]
     median = statistics.median(rates)
     return record("orca_agent_steps_per_s", batch, median, "agent-steps/s", opts, calls=steps,
-                  compiled=compile, repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
-                  rvo2=rvo2, vs_rvo2=median / rvo2)
+                  compiled=compile, kernel=kernel, repeats=opts.repeats,
+                  spread=(max(rates) - min(rates)) / median, rvo2=rvo2, vs_rvo2=median / rvo2)
+
+
+def orca_variants(opts: BenchOptions) -> list[tuple[str, str, bool]]:
+    """The ORCA steps ``bench sim`` times: ``(label, kernel, compile)``: the C step where it runs on this
+    device, eager torch, and with ``--compile`` compiled torch."""
+    variants = [("orca (C)", "c", False)] if orca_kernel("auto", opts.device) == "c" else []
+    variants.append(("orca (torch)", "torch", False))
+    if opts.compile:
+        variants.append(("orca (torch, compiled)", "torch", True))
+    return variants
 
 
 def bench_env_step(batch: int, opts: BenchOptions, *, autoreset: bool) -> dict:
@@ -100,10 +114,9 @@ def run_sim(opts: BenchOptions) -> list[dict]:
     else:
         progress("sim", f"RVO2 (pyrvo, one core): {rvo2['value']:.3g} agent-steps/s")
     for batch in opts.section_batches("sim"):
-        for compile in (False, True) if opts.compile else (False,):
-            label = "orca (compiled)" if compile else "orca"
+        for label, kernel, compile in orca_variants(opts):
             rec = budgeted(opts, "sim", f"{label} B={batch}",
-                           functools.partial(bench_orca, batch, opts, compile, rvo2=rvo2["value"]))
+                           functools.partial(bench_orca, batch, opts, kernel, compile, rvo2=rvo2["value"]))
             if rec is None:
                 return records
             records.append(rec)

@@ -74,10 +74,11 @@ class _BudgetProbe:
 
 def train_config(opts: BenchOptions, num_envs: int) -> Config:
     """The EB-CADRL training config (the paper's network, reward, batch 100, 100 updates per finished
-    episode, ``QUICK_UPDATES_PER_EPISODE`` under ``--quick``, store-time labels) with ``num_envs`` training envs, acting in ``opts.precision`` and
-    updating in ``opts.update_precision`` (both compiled with ``opts.compile``), a tiny imitation phase (one
-    demonstration per env, one epoch; no fitting when ``opts.weights`` gives the network's start), no
-    logger, logging after every finished episode, and validation/checkpoints pushed out of reach.
+    episode, ``QUICK_UPDATES_PER_EPISODE`` under ``--quick``, store-time labels) with ``num_envs``
+    training envs, acting in ``opts.precision`` and updating in ``opts.update_precision`` (both
+    compiled with ``opts.compile``), a tiny imitation phase (one demonstration per env, one epoch; no
+    fitting when ``opts.weights`` gives the network's start), no logger, logging after every finished
+    episode, and validation/checkpoints pushed out of reach.
 
     The network's start sets the episodes' length and so the updates per env step: a network barely
     fitted for one epoch collides within a few steps; a trained one (the authors') walks to its goal in

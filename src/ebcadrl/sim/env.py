@@ -22,7 +22,7 @@ from torchrl.envs import EnvBase
 
 from ebcadrl.sim.actions import holonomic_actions
 from ebcadrl.sim.entities import NUM_ENTITY_TYPES, EntitiesConfig, RobotConfig
-from ebcadrl.sim.orca import orca_velocities, preferred_velocity, unit_preferred_velocity
+from ebcadrl.sim.orca import ORCA_KERNELS, orca_velocities, preferred_velocity, unit_preferred_velocity
 from ebcadrl.sim.orca_obstacles import ObstacleSet
 from ebcadrl.sim.reward import REWARD_CLOCKS, Outcome, RewardConfig, RewardFunction, validate_reward
 from ebcadrl.sim.scenarios import (
@@ -56,6 +56,10 @@ class OrcaConfig:
     # (g − p)/max(|g − p|, 1), which RVO2 then clips to v_pref (so no entity exceeds 1 m/s)
     preferred_velocity: str = "v_pref"
     compile: bool = False  # torch.compile the ORCA step: same bits, faster, compiled once per process
+    # "auto": the step as one C loop on the CPU wherever it applies (no walls; `compile` then serves the
+    # torch step of walls and accelerators); "c": always (an error where it cannot run); "torch": never.
+    # The same bits every way (orca_velocities' kernel).
+    kernel: str = "auto"
 
 
 @dataclass
@@ -109,6 +113,8 @@ def validate_env(cfg: EnvConfig, prefix: str = "env") -> None:
     if o.preferred_velocity not in PREFERRED_VELOCITIES:
         raise ValueError(f"{prefix}.orca.preferred_velocity must be one of {list(PREFERRED_VELOCITIES)}, "
                          f"got {o.preferred_velocity!r}")
+    if o.kernel not in ORCA_KERNELS:
+        raise ValueError(f"{prefix}.orca.kernel must be one of {list(ORCA_KERNELS)}, got {o.kernel!r}")
     scale = cfg.proximity_scale
     if scale is not None and not (math.isfinite(float(scale)) and float(scale) > 0):
         raise ValueError(f"{prefix}.proximity_scale must be positive (or null), got {scale}")
@@ -153,6 +159,7 @@ def orca_step(
         obstacles=obstacles,
         time_horizon_obst=None if obstacles is None else cfg.time_horizon_obst,
         compile=cfg.compile if compile is None else compile,
+        kernel=cfg.kernel,
     )
 
 

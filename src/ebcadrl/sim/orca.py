@@ -47,20 +47,24 @@ import torch
 from torch import Tensor
 
 from ebcadrl.sim import orca_host_lp as host_lp
+from ebcadrl.sim.orca_c import c_kernel_unavailable, orca_step_c
 from ebcadrl.sim.orca_obstacles import ObstacleSet, obstacle_lines, polygon_obstacles
 
-__all__ = ["ObstacleSet", "orca_velocities", "polygon_obstacles", "preferred_velocity"]
+__all__ = ["ORCA_KERNELS", "ObstacleSet", "orca_kernel", "orca_velocities", "polygon_obstacles",
+           "preferred_velocity"]
 
 _EPS = 1e-5  # RVO_EPSILON; compared against float32 tensors, so it is the float32 value 1e-5f
 _BIG = float(torch.finfo(torch.float32).max)  # marks neighbours already taken in the selection
 _HUGE = 1e30  # "no bound" in LP1's masked min/max (finite on purpose, far beyond any t, 2 * _HUGE finite)
 _RESPONSIBILITIES = ("full", "half")
+ORCA_KERNELS = ("auto", "c", "torch")  # orca_velocities(kernel=...)
 # Devices on which rows are gathered (data-dependent shapes: a host sync, free on the CPU) and the batch is
 # split into cache-sized blocks; elsewhere everything runs masked on the full batch, without syncs.
 _HOST_DEVICES = ("cpu",)
 _BLOCK_AGENTS = 8192  # agents per block on the CPU (larger batches are solved block by block)
 _LAZY_MIN = 50_000  # rows * lines² from which LP1 is solved lazily on gathered rows (eager CPU), not up front
 _PAIRS_MIN = 1024  # LP3 rows * lines from which only the (line, row) pairs it may use are solved (compiled)
+_AUTO_C = True  # kernel="auto" takes the C step where it applies (the tests turn it off to reach the others)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -435,6 +439,7 @@ def orca_velocities(
     obstacles: ObstacleSet | None = None,
     time_horizon_obst=None,
     compile: bool = False,
+    kernel: str = "auto",
 ) -> Tensor:
     """One ORCA step (RVO2's ``computeNewVelocity`` for every agent): the new velocities, m/s.
 
@@ -454,6 +459,10 @@ def orca_velocities(
     agent-steps/s, and more again with two threads (Inductor's loops use OpenMP), after a compilation
     per process the first time (Inductor's disk cache makes later processes start faster) and per new
     block shape (docs/performance.md).
+    ``kernel``: ``"c"`` runs the step as one scalar C loop (``orca_c``: CPU, no obstacles; the same
+    bits, several times faster than eager torch); ``"torch"`` the torch/NumPy
+    step (eager, or compiled with ``compile``); ``"auto"`` the C loop wherever it applies and
+    ``compile`` is off, else torch.
 
     Returns the new velocity, float32 ``[..., N, 2]``. Integrate with ``p + v * time_step``.
     """
@@ -485,6 +494,8 @@ def orca_velocities(
         raise ValueError(f"max_neighbors must be a non-negative int, got {max_neighbors!r}")
     if not isinstance(compile, bool):
         raise ValueError(f"compile must be a bool, got {compile!r}")
+    if kernel not in ORCA_KERNELS:
+        raise ValueError(f"kernel must be one of {ORCA_KERNELS}, got {kernel!r}")
     if obstacles is not None:
         if not isinstance(obstacles, ObstacleSet):
             raise ValueError("obstacles must be an ObstacleSet (from polygon_obstacles), got "
@@ -507,6 +518,10 @@ def orca_velocities(
     tau = _param("time_horizon", time_horizon, batch_shape, N, M, device)
     nd = _param("neighbor_dist", neighbor_dist, batch_shape, N, M, device)
     full = static_responsibility == "full"
+    if orca_kernel(kernel, device, obstacles) == "c":
+        flat = [t.reshape(M, N, 2) for t in (position, velocity, pref_velocity)]
+        flat += [None if t is None else t.reshape(M, N) for t in (radius, max_speed, static, present)]
+        return orca_step_c(*flat[:5], dt, tau, nd, *flat[5:], K, full).reshape(shape2)
     obst = tau_obst = None
     if obstacles is not None:
         obst = obstacles.flat(M)
@@ -533,6 +548,25 @@ def orca_velocities(
         tau_rows = tau_obst if tau_obst is None or tau_obst.dim() == 0 else tau_obst[rows]
         out.append(_orca_block(*block, obst_rows, tau_rows, K, full, compile))
     return torch.cat(out)[:M].reshape(shape2)
+
+
+def orca_kernel(kernel: str, device, obstacles: ObstacleSet | None = None) -> str:
+    """The step ``orca_velocities`` runs for these settings: ``"c"`` (``orca_c``) or ``"torch"``.
+    ``kernel="auto"`` takes the C step on the CPU without obstacles where it can be built; ``"c"`` where
+    it cannot run raises ``ValueError`` saying why."""
+    device = torch.device(device)
+    why = None
+    if device.type not in _HOST_DEVICES:
+        why = f"it runs on the CPU, the tensors are on {device}"
+    elif obstacles is not None:
+        why = "it has no polygon obstacles (kernel='torch' avoids them)"
+    elif kernel != "torch":
+        why = c_kernel_unavailable()
+    if kernel == "c":
+        if why is not None:
+            raise ValueError(f"kernel='c' cannot run this step: {why}")
+        return "c"
+    return "c" if kernel == "auto" and why is None and _AUTO_C else "torch"
 
 
 def _nearest(D: Tensor, K: int, j_idx: Tensor, fused: bool) -> tuple[Tensor, Tensor]:

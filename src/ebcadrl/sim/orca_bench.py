@@ -10,7 +10,7 @@ import time
 
 import torch
 
-from ebcadrl.sim.orca import orca_velocities, polygon_obstacles, preferred_velocity
+from ebcadrl.sim.orca import orca_kernel, orca_velocities, polygon_obstacles, preferred_velocity
 
 __all__ = ["benchmark_orca", "benchmark_rvo2", "default_scene", "random_walls", "rvo2_unavailable"]
 
@@ -72,7 +72,8 @@ def random_walls(batch: int, walls: int, *, seed: int = 0, extent: float = 3.0) 
 
 def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str = "cpu", *,
                    threads: int | None = 1, warmup: int = 3, repeats: int = 1,
-                   time_step: float = 0.25, compile: bool = False, walls: int = 0) -> list[dict]:
+                   time_step: float = 0.25, compile: bool = False, walls: int = 0,
+                   kernel: str = "auto") -> list[dict]:
     """Agent-steps per second of a crowd step (preferred velocity + ``orca_velocities`` + integration).
 
     One agent-step is one entity (moving or static, 27 per environment) advanced by one ``time_step``.
@@ -82,7 +83,8 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
     disturbed by other processes). ``threads`` sets ``torch.set_num_threads`` for the run (and restores it);
     None leaves it alone. ``compile`` passes ``compile=True`` to ``orca_velocities`` (the warm-up
     includes the compilation). ``walls`` > 0 adds that many ``random_walls`` per scene as polygon
-    obstacles (time_horizon_obst 5 s; the records then carry ``walls``). Returns one record per batch size.
+    obstacles (time_horizon_obst 5 s; the records then carry ``walls``). ``kernel``: ``orca_velocities``'
+    (the records carry the one that ran: ``"c"`` or ``"torch"``). Returns one record per batch size.
     """
     records = []
     old_threads = torch.get_num_threads()
@@ -95,13 +97,14 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
             p = scene["position"]
             v = torch.zeros_like(p)
             n = p.shape[1]
+            ran = orca_kernel(kernel, device, obstacles)
 
-            def step(p, v, scene=scene, obstacles=obstacles):
+            def step(p, v, scene=scene, obstacles=obstacles, ran=ran):
                 pv = preferred_velocity(p, scene["goal"], scene["v_pref"], time_step)
                 v = orca_velocities(p, v, pv, scene["radius"], scene["v_pref"], time_step=time_step,
                                     neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0,
                                     static=scene["static"], compile=compile, obstacles=obstacles,
-                                    time_horizon_obst=5.0 if walls else None)
+                                    time_horizon_obst=5.0 if walls else None, kernel=ran)
                 return p + v * time_step, v
 
             for _ in range(warmup):
@@ -118,6 +121,7 @@ def benchmark_orca(batch_sizes=(1, 16, 256, 1024), steps: int = 10, device: str 
                 best = min(best, time.perf_counter() - t0)
             records.append({"name": "orca_agent_steps_per_s", "batch": B, "value": B * n * steps / best,
                             "unit": "agent-steps/s", "device": str(device), "compiled": compile,
+                            "kernel": ran,
                             **({"walls": walls} if walls else {})})
     finally:
         if threads is not None:

@@ -51,6 +51,7 @@ RESUME_MUTABLE = (
     "policy.kernel",
     "algo.compile",
     "env.orca.compile",
+    "env.orca.kernel",
 )
 # Keys a resumed run may raise but not lower: more RL episodes continue the same run.
 RESUME_GROWING = ("algo.episodes",)

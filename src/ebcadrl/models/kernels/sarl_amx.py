@@ -7,23 +7,16 @@ graph stays well below it (docs/performance.md has the shares, docs/compilation.
 because PyTorch's oneDNN bindings fuse no broadcast add into a product and the passes between
 products are bound by memory bandwidth.
 
-The C file is compiled on first use with the C compiler that Inductor uses anyway (``cc`` or
-``$CC``), into ``$EBCADRL_KERNEL_CACHE`` (default ``~/.cache/ebcadrl/kernels``), keyed by the hash of
-the source and the flags, and loaded with ``ctypes``. ``amx_unavailable()`` says why it cannot be
-used on this machine (not Linux x86-64, no AMX, no compiler, a failed build, an OS that refuses the
-AMX tile state), or None.
+The C file is compiled on first use and cached (``ebcadrl.native``) and loaded with ``ctypes``.
+``amx_unavailable()`` says why it cannot be used on this machine (not Linux x86-64, no AMX, no
+compiler, a failed build, an OS that refuses the AMX tile state), or None.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
 import platform
-import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import torch
@@ -31,8 +24,9 @@ from torch import nn
 
 from ebcadrl.models.features import ROBOT_FEATURES
 from ebcadrl.models.sarl import SARL
+from ebcadrl.native import build_library, compiler
 
-__all__ = ["AmxSarl", "amx_unavailable", "build_library", "kernel_cache", "pack_vnni", "unsupported_network"]
+__all__ = ["AmxSarl", "amx_unavailable", "pack_vnni", "unsupported_network"]
 
 _SOURCE = Path(__file__).with_name("sarl_amx.c")
 _FLAGS = ["-O3", "-fPIC", "-shared", "-fopenmp", "-mavx512f", "-mavx512bw", "-mavx512vl", "-mavx512dq",
@@ -41,10 +35,6 @@ _CPU_FLAGS = ("amx_tile", "amx_bf16", "avx512_bf16", "avx512bw", "avx512vl")
 # Joint states per block: 16 × 27 entity rows (432, a whole number of 16-row tiles) keep a block's
 # intermediates (~1 MB) in a 2 MB L2.
 _BLOCK_ROWS = 432
-
-
-def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
 
 
 def _hardware_unavailable() -> str | None:
@@ -59,7 +49,7 @@ def _hardware_unavailable() -> str | None:
     missing = [f for f in _CPU_FLAGS if f not in flags]
     if missing:
         return f"the CPU lacks {', '.join(missing)}"
-    if _compiler() is None:
+    if compiler() is None:
         return "no C compiler found ($CC, cc or gcc)"
     return None
 
@@ -92,41 +82,13 @@ def unsupported_network(network: nn.Module) -> str | None:
     return None
 
 
-def kernel_cache() -> Path:
-    """Where compiled kernels live: ``$EBCADRL_KERNEL_CACHE``, else ``~/.cache/ebcadrl/kernels``."""
-    return Path(os.environ.get("EBCADRL_KERNEL_CACHE", Path.home() / ".cache" / "ebcadrl" / "kernels"))
-
-
-def build_library(cache: Path) -> Path:
-    """The kernel compiled into ``cache`` (once: the file name carries the hash of the source, the
-    compiler and its flags), written atomically so that concurrent processes never load half a file.
-    Raises ``RuntimeError`` with the compiler's output when compiling fails."""
-    compiler = _compiler()
-    if compiler is None:
-        raise RuntimeError("the AMX SARL kernel needs a C compiler ($CC, cc or gcc)")
-    source = _SOURCE.read_bytes()
-    key = hashlib.sha256(source + " ".join([compiler, *_FLAGS]).encode()).hexdigest()[:16]
-    path = Path(cache) / f"sarl_amx-{key}.so"
-    if path.exists():
-        return path
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
-        built = Path(tmp) / path.name
-        result = subprocess.run([compiler, *_FLAGS, str(_SOURCE), "-o", str(built)],
-                                capture_output=True, text=True)
-        if result.returncode != 0:
-            raise RuntimeError(f"compiling {_SOURCE.name} failed:\n{result.stderr}")
-        os.replace(built, path)
-    return path
-
-
 @functools.cache
 def _library() -> ctypes.CDLL:
     """The compiled kernel, loaded, with the process's permission to use AMX tiles requested."""
     reason = _hardware_unavailable()
     if reason is not None:
         raise RuntimeError(f"the AMX SARL kernel cannot run here: {reason}")
-    lib = ctypes.CDLL(str(build_library(kernel_cache())))
+    lib = ctypes.CDLL(str(build_library(_SOURCE, _FLAGS)))
     if lib.ebc_amx_request() != 0:
         raise RuntimeError("the kernel refused AMX tile data (arch_prctl ARCH_REQ_XCOMP_PERM failed)")
     lib.ebc_sarl_forward.restype = ctypes.c_int
