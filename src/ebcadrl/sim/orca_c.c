@@ -14,6 +14,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define EPS 1e-5f
 
@@ -107,12 +108,12 @@ static void lp3(const Line *L, int n, int begin, float r, float *res, Line *proj
 int ebc_orca_step(int64_t M, int64_t N, int64_t K, const float *p, const float *v, const float *pref,
                   const float *radius, const float *vmax, const float *inv_dt, const float *inv_tau,
                   const float *nd2, const uint8_t *present, const uint8_t *is_static, int full, float *out) {
-    /* one workspace for the whole call: neighbours, their lines, LP3's projected lines, distances */
+    /* one workspace for the whole call: neighbours, their lines, LP3's projected lines, sort keys */
     const int64_t L = K > 0 ? K : 1;
     Line *lines = malloc(2 * L * sizeof(Line));
     int *nb = malloc(L * sizeof(int));
-    float *dist = malloc(N * sizeof(float));
-    if (!lines || !nb || !dist) { free(lines); free(nb); free(dist); return -1; }
+    uint64_t *key = malloc(N * sizeof(uint64_t));
+    if (!lines || !nb || !key) { free(lines); free(nb); free(key); return -1; }
     Line *proj = lines + L;
     for (int64_t m = 0; m < M; ++m) {
         const int64_t o = m * N;
@@ -122,33 +123,36 @@ int ebc_orca_step(int64_t M, int64_t N, int64_t K, const float *p, const float *
             float *res = out + 2 * (o + a);
             if ((pres && !pres[a]) || (stat && stat[a])) { res[0] = 0.0f; res[1] = 0.0f; continue; }
             /* the K nearest present others with d² < nd², ascending, ties to the lower index: K passes
-             * of a branch-free minimum, then the first index holding it (a sorted insertion's compares
-             * are unpredictable) */
+             * of a branch-free minimum over (d², index) keys, the bits of a non-negative float ordered as
+             * an unsigned integer's (a sorted insertion's compares are unpredictable) */
             const float ax = P[2 * a], ay = P[2 * a + 1], lim = nd2[o + a];
             for (int64_t b = 0; b < N; ++b) {
                 const float ddx = ax - P[2 * b], ddy = ay - P[2 * b + 1];
                 const float d2 = ddx * ddx + ddy * ddy;
-                dist[b] = (b == a || (pres && !pres[b])) ? INFINITY : d2;
+                uint32_t bits;
+                memcpy(&bits, &d2, sizeof bits);
+                key[b] = (b == a || (pres && !pres[b])) ? UINT64_MAX : ((uint64_t)bits << 32) | (uint64_t)b;
             }
             int k = 0;
             while (k < K) {
-                float m0 = INFINITY, m1 = INFINITY, m2 = INFINITY, m3 = INFINITY;
+                uint64_t m0 = UINT64_MAX, m1 = UINT64_MAX, m2 = UINT64_MAX, m3 = UINT64_MAX;
                 int64_t b = 0;
                 for (; b + 4 <= N; b += 4) {
-                    m0 = dist[b] < m0 ? dist[b] : m0;
-                    m1 = dist[b + 1] < m1 ? dist[b + 1] : m1;
-                    m2 = dist[b + 2] < m2 ? dist[b + 2] : m2;
-                    m3 = dist[b + 3] < m3 ? dist[b + 3] : m3;
+                    m0 = key[b] < m0 ? key[b] : m0;
+                    m1 = key[b + 1] < m1 ? key[b + 1] : m1;
+                    m2 = key[b + 2] < m2 ? key[b + 2] : m2;
+                    m3 = key[b + 3] < m3 ? key[b + 3] : m3;
                 }
-                for (; b < N; ++b) m0 = dist[b] < m0 ? dist[b] : m0;
+                for (; b < N; ++b) m0 = key[b] < m0 ? key[b] : m0;
                 m0 = m1 < m0 ? m1 : m0;
                 m2 = m3 < m2 ? m3 : m2;
-                const float best = m2 < m0 ? m2 : m0;
-                if (!(best < lim)) break;
-                b = 0;
-                while (dist[b] != best) ++b;
-                nb[k++] = (int)b;
-                dist[b] = INFINITY;
+                const uint64_t best = m2 < m0 ? m2 : m0;
+                const uint32_t bits = (uint32_t)(best >> 32);
+                float d2;
+                memcpy(&d2, &bits, sizeof d2);
+                if (best == UINT64_MAX || !(d2 < lim)) break;
+                nb[k++] = (int)(uint32_t)best;
+                key[(uint32_t)best] = UINT64_MAX;
             }
             const float vax = V[2 * a], vay = V[2 * a + 1], ra = radius[o + a];
             const float idt = inv_dt[o + a], itau = inv_tau[o + a];
@@ -196,6 +200,6 @@ int ebc_orca_step(int64_t M, int64_t N, int64_t K, const float *p, const float *
             if (count < k) lp3(lines, k, count, vmax[o + a], res, proj);
         }
     }
-    free(lines); free(nb); free(dist);
+    free(lines); free(nb); free(key);
     return 0;
 }
