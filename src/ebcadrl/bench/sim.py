@@ -17,23 +17,34 @@ from ebcadrl.sim.orca import orca_kernel
 from ebcadrl.sim.orca_bench import benchmark_orca, benchmark_rvo2, rvo2_unavailable
 from ebcadrl.training.builders import make_env
 
-ORCA_BENCH_AGENTS = 27  # agents per environment of orca_bench.default_scene (24 moving + 3 static)
+# The window of the crowd's steps every ORCA solver is timed over (after WINDOW_WARMUP steps): 10 s of the
+# default scene, in which its crowd closes in and crosses; RVO2 on RVO2_SCENES scenes of it.
+WINDOW_WARMUP, WINDOW_STEPS, QUICK_WINDOW_STEPS = 3, 40, 4
+RVO2_SCENES = 64
 
+
+
+def window_steps(opts: BenchOptions) -> int:
+    """Steps of the crowd every ORCA solver is timed over, RVO2 included: the same window from the
+    scene's start for all, so that all see the same states (a solver timed for a fixed time would walk a
+    faster one further, into the harder states of a crowd closing in)."""
+    return QUICK_WINDOW_STEPS if opts.quick else WINDOW_STEPS
 
 
 def bench_rvo2(opts: BenchOptions) -> dict:
     """RVO2 itself (``benchmark_rvo2``: ``pyrvo``, one core, ``doStep`` only) on the same 27-entity
-    scene, in this run: the baseline the ORCA records are a ratio to. Without ``pyrvo`` the record
-    holds no value and says why (``missing``)."""
+    scene, over the same window of steps as the ORCA records, in this run: the baseline they are a ratio
+    to. Without ``pyrvo`` the record holds no value and says why (``missing``)."""
     why = rvo2_unavailable()
     if why is not None:
-        return {"name": "rvo2_agent_steps_per_s", "batch": 16, "value": float("nan"), "unit": "agent-steps/s",
-                "device": "cpu", "precision": "float64", "threads": 1, "missing": why}
-    calib = benchmark_rvo2(steps=1, warmup=max(opts.warmup, 1))
-    steps = max(1, math.ceil(opts.target_s * calib["value"] / (16 * ORCA_BENCH_AGENTS)))
-    rates = [benchmark_rvo2(steps=steps, warmup=0)["value"] for _ in range(opts.repeats)]
+        return {"name": "rvo2_agent_steps_per_s", "batch": RVO2_SCENES, "value": float("nan"),
+                "unit": "agent-steps/s", "device": "cpu", "precision": "float64", "threads": 1,
+                "missing": why}
+    steps = window_steps(opts)
+    rates = [benchmark_rvo2(scenes=RVO2_SCENES, steps=steps, warmup=WINDOW_WARMUP)["value"]
+             for _ in range(opts.repeats)]
     median = statistics.median(rates)
-    return record("rvo2_agent_steps_per_s", 16, median, "agent-steps/s", opts, precision="float64",
+    return record("rvo2_agent_steps_per_s", RVO2_SCENES, median, "agent-steps/s", opts, precision="float64",
                   calls=steps, repeats=opts.repeats, spread=(max(rates) - min(rates)) / median,
                   threads_used=1)
 
@@ -41,18 +52,16 @@ def bench_rvo2(opts: BenchOptions) -> dict:
 def bench_orca(batch: int, opts: BenchOptions, kernel: str = "torch", compile: bool = False,
                rvo2: float = math.nan) -> dict:
     """ORCA agent-steps/s (one agent-step: one of the 27 entities advanced by one 0.25 s step) of
-    ``benchmark_orca`` on its default scene; the run length is calibrated like ``time_rate``.
-    ``kernel``, ``compile``: ``orca_velocities``' (``"c"``: the C step; ``"torch"``, eager or compiled);
-    ``rvo2``: RVO2's agent-steps/s measured in this run (``vs_rvo2`` is the ratio; NaN when it was not
-    measured)."""
-    device = str(opts.device)
-    warm = max(opts.warmup, 1)
-    run = functools.partial(benchmark_orca, (batch,), device=device, threads=None, warmup=warm,
-                            compile=compile, kernel=kernel)
-    calib = run(steps=1)[0]
-    per_step_s = batch * ORCA_BENCH_AGENTS / calib["value"]
-    steps = max(1, math.ceil(opts.target_s / per_step_s))
-    rates = [run(steps=steps)[0]["value"] for _ in range(opts.repeats)]
+    ``benchmark_orca`` on its default scene, over ``window_steps`` after ``WINDOW_WARMUP`` (as RVO2's).
+    ``kernel``, ``compile``: ``orca_velocities``' (``"c"``: the C step; ``"torch"``, eager or compiled;
+    a compiled step compiles in a first, untimed run); ``rvo2``: RVO2's agent-steps/s measured in this
+    run (``vs_rvo2`` is the ratio; NaN when it was not measured)."""
+    steps = window_steps(opts)
+    run = functools.partial(benchmark_orca, (batch,), device=str(opts.device), threads=None,
+                            warmup=WINDOW_WARMUP, steps=steps, compile=compile, kernel=kernel)
+    if compile:
+        run()
+    rates = [run()[0]["value"] for _ in range(opts.repeats)]
     median = statistics.median(rates)
     return record("orca_agent_steps_per_s", batch, median, "agent-steps/s", opts, calls=steps,
                   compiled=compile, kernel=kernel, repeats=opts.repeats,
