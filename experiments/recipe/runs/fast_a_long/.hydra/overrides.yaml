@@ -1,0 +1,17 @@
+- +experiment=eb_cadrl
+- algo.precision=bfloat16
+- algo.compile=true
+- policy.precision=bfloat16
+- policy.compile=true
+- env.orca.compile=true
+- trainer.portable_checkpoint=true
+- logger=csv
+- algo.il_episodes=500
+- algo.il_epochs=20
+- algo.eps_start=0.15
+- algo.eps_decay_episodes=2000
+- algo.updates_per_episode=25
+- algo.lmbda=0.8
+- algo.target_update_episodes=16
+- algo.replay_capacity=50000
+- trainer.val_every_episodes=500
