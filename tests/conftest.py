@@ -81,8 +81,9 @@ ORCA_MODES = ["c", "dense", "lazy", "device"]
 def mode(request, monkeypatch):
     """Runs a test once per ORCA code path (``ORCA_MODES``)."""
     if request.param == "c":
-        if c_kernel_unavailable() is not None:
-            pytest.skip(f"the C ORCA step cannot run here: {c_kernel_unavailable()}")
+        why = c_kernel_unavailable()
+        if why is not None:
+            pytest.skip(f"the C ORCA step cannot run here: {why}")
     else:
         monkeypatch.setattr(orca_mod, "_AUTO_C", False)
     if request.param == "dense":

@@ -544,7 +544,6 @@ def test_c_step_gives_the_torch_bits(responsibility):
     """The C step (``kernel="c"``) equals the torch step bit for bit on random scenes of 2-40 agents
     with absent agents, static discs, K from 0 to 12, per-agent time steps, horizons and neighbour
     distances (short ones, so that the range test matters), and two leading batch dims."""
-    rows = 0
     for seed in range(60):
         g = torch.Generator().manual_seed(seed)
         n = 2 + seed % 39
@@ -559,8 +558,6 @@ def test_c_step_gives_the_torch_bits(responsibility):
         kw = {k: t.reshape(shape) if isinstance(t, torch.Tensor) else t for k, t in kw.items()}
         out = orca_velocities(*args, **kw, kernel="c")
         assert torch.equal(out, orca_velocities(*args, **kw, kernel="torch")), seed
-        rows += 4
-    assert rows == 240
 
 
 def test_c_step_follows_the_crowd_and_rvo2(orca_reference):

@@ -37,8 +37,10 @@ def _plain_note(rec: dict) -> str:
     if rec["name"] == "rvo2_agent_steps_per_s":
         return "RVO2 itself (pyrvo): one core, doStep only"
     if "vs_rvo2" in rec:
-        step = {"c": ", the C step"}.get(rec.get("kernel"), ", torch, compiled" if rec.get("compiled") else
-                                          ", torch")
+        if rec.get("kernel") == "c":
+            step = ", the C step"
+        else:
+            step = ", torch, compiled" if rec.get("compiled") else ", torch"
         if math.isnan(rec["vs_rvo2"]):
             return f"RVO2 not timed in this run{step}"
         return f"×{rec['vs_rvo2']:.2f} RVO2 (same run){step}"

@@ -55,7 +55,7 @@ class OrcaConfig:
     # "v_pref": v_pref towards the goal, slowed not to overshoot it (ours); "unit": the release's
     # (g − p)/max(|g − p|, 1), which RVO2 then clips to v_pref (so no entity exceeds 1 m/s)
     preferred_velocity: str = "v_pref"
-    compile: bool = False  # torch.compile the ORCA step: same bits, faster, compiled once per process
+    compile: bool = False  # torch.compile the torch ORCA step (see kernel): same bits, compiled per process
     # "auto": the step as one C loop on the CPU wherever it applies (no walls; `compile` then serves the
     # torch step of walls and accelerators); "c": always (an error where it cannot run); "torch": never.
     # The same bits every way (orca_velocities' kernel).

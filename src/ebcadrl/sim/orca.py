@@ -460,9 +460,9 @@ def orca_velocities(
     per process the first time (Inductor's disk cache makes later processes start faster) and per new
     block shape (docs/performance.md).
     ``kernel``: ``"c"`` runs the step as one scalar C loop (``orca_c``: CPU, no obstacles; the same
-    bits, several times faster than eager torch); ``"torch"`` the torch/NumPy
-    step (eager, or compiled with ``compile``); ``"auto"`` the C loop wherever it applies and
-    ``compile`` is off, else torch.
+    bits, faster than eager and compiled torch); ``"torch"`` the torch/NumPy step (eager, or compiled
+    with ``compile``); ``"auto"`` the C loop wherever it applies, else torch (``orca_kernel``), so
+    ``compile`` matters for obstacles and accelerators.
 
     Returns the new velocity, float32 ``[..., N, 2]``. Integrate with ``p + v * time_step``.
     """
