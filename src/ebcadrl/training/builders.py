@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import multiprocessing
 import warnings
 from dataclasses import asdict
 from pathlib import Path
@@ -29,6 +30,9 @@ from ebcadrl.training.trainer import Trainer
 from ebcadrl.training.wandb_run import run_identity
 
 log = logging.getLogger(__name__)
+# what a forkserver imports before it forks a worker (worker_start_method): this module, whose
+# _worker_env each worker runs, and with it torch, torchrl and the simulator
+_WORKER_PRELOAD = (__name__,)
 
 
 def resolve_precisions(cfg: Config, device: torch.device) -> dict[str, dict[str, str]]:
@@ -70,6 +74,17 @@ def _worker_env(cfg: Config, num_envs: int, threads: int) -> CrowdNavEnv:
     return make_env(cfg, split="train", num_envs=num_envs)
 
 
+def worker_start_method() -> str:
+    """How a ``ParallelEnv`` starts its workers: ``forkserver`` where the platform has it, else ``spawn``.
+    Both start them from a clean interpreter (never a fork of this threaded one), but a forkserver imports
+    torch and the simulator once per process (``_WORKER_PRELOAD``) and forks every later worker from
+    that, where ``spawn`` imports them again in each worker."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    multiprocessing.set_forkserver_preload(list(_WORKER_PRELOAD))
+    return "forkserver"
+
+
 def make_train_env(cfg: Config, device: torch.device) -> EnvBase:
     """The training env: one batched env, or a ``ParallelEnv`` of ``trainer.num_workers`` of them."""
     workers = cfg.trainer.num_workers
@@ -83,7 +98,8 @@ def make_train_env(cfg: Config, device: torch.device) -> EnvBase:
                       "the worker processes will contend for them and run slower than one per core",
                       stacklevel=2)
     env = ParallelEnv(
-        workers, functools.partial(_worker_env, cfg, cfg.env.num_envs, cfg.trainer.threads), device=device
+        workers, functools.partial(_worker_env, cfg, cfg.env.num_envs, cfg.trainer.threads), device=device,
+        mp_start_method=worker_start_method(),
     )
     env.set_seed(cfg.seed)
     return env
