@@ -18,7 +18,7 @@ from ebcadrl.training.episodes import run_episodes
 from ebcadrl.training.loggers import close_logger, log_scalars, make_logger
 from ebcadrl.training.policy_sources import resolve_source
 from ebcadrl.training.wandb_run import log_episode_video
-from ebcadrl.viz.drawing import FRAME_DPI, FRAME_SIZE_IN, SNAPSHOT_DPI, render_frames
+from ebcadrl.viz.drawing import FRAME_DPI, FRAME_SIZE_IN, SNAPSHOT_DPI, SceneDrawer, render_frames
 from ebcadrl.viz.episode import episode_from_steps, record_episode
 from ebcadrl.wandb_offline import offline_runs
 from programs import run_program
@@ -62,6 +62,15 @@ def test_render_frames_are_rgb_images(orca_episode):
     assert len(frames) == orca_episode.num_frames
     assert all(f.shape == (FRAME_H, FRAME_W, 3) and f.dtype == np.uint8 for f in frames)
     assert not np.array_equal(frames[0], frames[-1])  # things move
+
+
+def test_frames_drawn_over_a_kept_background_equal_whole_redraws(orca_episode):
+    """``render_frames`` draws what never moves once: every frame has the pixels of a whole redraw."""
+    frames = render_frames(orca_episode, label="orca")
+    drawer = SceneDrawer(orca_episode, label="orca")
+    for k, frame in enumerate(frames):
+        drawer.draw(k)
+        assert np.array_equal(frame, drawer.to_array()), f"frame {k}"
 
 
 def test_episode_from_any_row_of_a_batched_rollout():

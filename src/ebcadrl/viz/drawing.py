@@ -3,6 +3,7 @@ the robot and its path, one figure moved frame by frame."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -137,27 +138,52 @@ class SceneDrawer:
                  f"Time = {ep.time[k]:.2f} s"]
         self.title.set_text(", ".join(p for p in parts if p) + self._status(k))
 
-    def to_array(self) -> np.ndarray:
-        """The current figure as ``[H, W, 3]`` uint8 RGB."""
+    def _canvas(self):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         canvas = self.fig.canvas
-        if not isinstance(canvas, FigureCanvasAgg):
-            canvas = FigureCanvasAgg(self.fig)
+        return canvas if isinstance(canvas, FigureCanvasAgg) else FigureCanvasAgg(self.fig)
+
+    def to_array(self) -> np.ndarray:
+        """The current figure as ``[H, W, 3]`` uint8 RGB."""
+        canvas = self._canvas()
         canvas.draw()
         return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+    def _front(self) -> list:
+        """The axes' artists drawn at or above the lowest one that moves, in the order ``Axes.draw``
+        draws them (by z-order, stably): what each frame redraws."""
+        moving = [*self.discs, *self.markers, *self.labels, self.robot, self.path, self.title]
+        lowest = min(a.get_zorder() for a in moving)
+        children = [a for a in self.ax.get_children() if a is not self.ax.patch and a.get_zorder() >= lowest]
+        return sorted(children, key=lambda a: a.get_zorder())
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """Every frame as ``[H, W, 3]`` uint8 RGB: the pixels of ``draw(k)`` and ``to_array()``, but what
+        lies under everything that moves (grid, ticks, walls, goals, legend) is drawn once and copied
+        back under each frame, which then draws only the artists from the lowest moving one up."""
+        canvas, front = self._canvas(), self._front()
+        for artist in front:
+            artist.set_animated(True)
+        try:
+            canvas.draw()
+            background = canvas.copy_from_bbox(self.fig.bbox)
+            for k in range(self.ep.num_frames):
+                self.draw(k)
+                canvas.restore_region(background)
+                for artist in front:
+                    self.ax.draw_artist(artist)
+                yield np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        finally:
+            for artist in front:
+                artist.set_animated(False)
 
 
 def render_frames(episode: Episode, *, figsize: tuple[float, float] = FRAME_SIZE_IN, dpi: int = FRAME_DPI,
                   label: str | None = None) -> list[np.ndarray]:
     """Every frame of ``episode`` as ``[H, W, 3]`` uint8 RGB (800 × 640 px by default); ``label`` (e.g.
     the method) starts the title."""
-    drawer = SceneDrawer(episode, figsize=figsize, dpi=dpi, label=label)
-    frames = []
-    for k in range(episode.num_frames):
-        drawer.draw(k)
-        frames.append(drawer.to_array())
-    return frames
+    return list(SceneDrawer(episode, figsize=figsize, dpi=dpi, label=label).frames())
 
 
 def save_snapshot(episode: Episode, t: float, path: str | Path, *, dpi: int = SNAPSHOT_DPI,
