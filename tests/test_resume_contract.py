@@ -20,9 +20,11 @@ from ebcadrl.compose import load_run_config
 from ebcadrl.config import CONF_DIR, MAX_SEED, check_presets, register_configs, to_objects, validate_config
 from ebcadrl.runtime import resolve_device
 from ebcadrl.sim.scenarios import SPLIT_OFFSETS
+from ebcadrl.train import main as train_main
 from ebcadrl.train import run
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_launch, record_run
 from ebcadrl.training.trainer import TrainingDiverged
+from programs import run_program
 from test_train import REPO
 
 register_configs()
@@ -46,6 +48,16 @@ def train_cli(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=600)
 
 
+def refusal(capsys, *args: str) -> str:
+    """The one line ``ebcadrl.train`` refuses ``args`` with, run in this process as its console script
+    runs it (the exit message is what the interpreter prints last); nothing is traced back."""
+    with pytest.raises(SystemExit) as refused:
+        run_program(train_main, *args)
+    message = str(refused.value.code)
+    assert "\n" not in message and "Traceback" not in capsys.readouterr().err, message
+    return message
+
+
 def digests(run_dir: Path) -> dict[str, str]:
     """sha1 of every file of the run (Hydra's own job log aside, which each command appends to)."""
     return {str(p.relative_to(run_dir)): hashlib.sha1(p.read_bytes()).hexdigest()
@@ -53,31 +65,25 @@ def digests(run_dir: Path) -> dict[str, str]:
 
 
 # ------------------------------------------------------------------------------------ the resume contract
-def test_a_refused_command_changes_nothing_in_the_run_dir(tmp_path):
+def test_a_refused_command_changes_nothing_in_the_run_dir(tmp_path, capsys):
     """A resume that changes what the run computes, and a rerun without resume=true, are refused with one
     line naming each changed key and both values, before anything is written: config.yaml, .hydra/,
     the checkpoints and metrics stay byte for byte."""
     run_dir = tmp_path / "run"
-    first = train_cli(*TINY, f"hydra.run.dir={run_dir}")
-    assert first.returncode == 0, first.stderr[-3000:]
+    run_program(train_main, *TINY, f"hydra.run.dir={run_dir}")
     assert (run_dir / ".hydra" / "overrides.yaml").is_file() and (run_dir / "config.yaml").is_file()
     before = digests(run_dir)
 
-    changed = train_cli(*TINY, f"hydra.run.dir={run_dir}", "resume=true", "model.mlp1=[64,32]",
-                        "reward.collision.child=-4", "algo.lr=0.5")
-    assert changed.returncode != 0
-    error = changed.stderr.strip().splitlines()[-1]
-    assert error.startswith("ebcadrl.train: resume=true:"), changed.stderr[-2000:]
+    error = refusal(capsys, *TINY, f"hydra.run.dir={run_dir}", "resume=true", "model.mlp1=[64,32]",
+                    "reward.collision.child=-4", "algo.lr=0.5")
+    assert error.startswith("ebcadrl.train: resume=true:"), error
     for part in ("model.mlp1: recorded [32, 32], requested [64, 32]",
                  "reward.collision.child: recorded -2.0, requested -4.0",
                  "algo.lr: recorded 0.001, requested 0.5"):
         assert part in error
-    assert "Traceback" not in changed.stderr
     assert digests(run_dir) == before
 
-    rerun = train_cli(*TINY, f"hydra.run.dir={run_dir}")
-    assert rerun.returncode != 0
-    assert "already holds a run: pass resume=true" in rerun.stderr.strip().splitlines()[-1]
+    assert "already holds a run: pass resume=true" in refusal(capsys, *TINY, f"hydra.run.dir={run_dir}")
     assert digests(run_dir) == before
 
 
@@ -255,11 +261,10 @@ def test_two_method_presets_are_refused_and_a_modifier_combines():
     check_presets(["+experiment=sarl"], CONF_DIR)
 
 
-def test_cli_typos_fail_with_one_line(tmp_path):
+def test_cli_typos_fail_with_one_line(tmp_path, capsys):
     for args in (["+algo.episodez=5"], ["+experiment=[cadrl,sarl]"]):
-        proc = train_cli(*TINY, *args, f"hydra.run.dir={tmp_path / 'x'}")
-        assert proc.returncode != 0 and "Traceback" not in proc.stderr
-        assert proc.stderr.strip().splitlines()[-1].startswith("ebcadrl.train: invalid configuration:")
+        error = refusal(capsys, *TINY, *args, f"hydra.run.dir={tmp_path / 'x'}")
+        assert error.startswith("ebcadrl.train: invalid configuration:"), error
         assert not (tmp_path / "x" / "config.yaml").exists()
 
 
@@ -284,16 +289,15 @@ def test_a_damaged_last_checkpoint_fails_with_the_file_and_what_to_do(tmp_path):
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error where CUDA is missing")
-def test_cuda_without_cuda_is_refused_before_the_run_dir_is_touched(tmp_path):
-    proc = train_cli(*TINY, "trainer.device=cuda", f"hydra.run.dir={tmp_path / 'run'}")
-    assert proc.returncode != 0 and "Traceback" not in proc.stderr
-    assert "trainer.device='cuda' but CUDA is not available" in proc.stderr.strip().splitlines()[-1]
+def test_cuda_without_cuda_is_refused_before_the_run_dir_is_touched(tmp_path, capsys):
+    error = refusal(capsys, *TINY, "trainer.device=cuda", f"hydra.run.dir={tmp_path / 'run'}")
+    assert "trainer.device='cuda' but CUDA is not available" in error
     assert not (tmp_path / "run" / "config.yaml").exists()
     with pytest.raises(ValueError, match="trainer.device must be auto, cpu, cuda or cuda:N"):
         resolve_device("gpu")
 
 
-def test_an_output_folder_that_cannot_be_made_is_refused_naming_the_key(tmp_path):
+def test_an_output_folder_that_cannot_be_made_is_refused_naming_the_key(tmp_path, capsys):
     from ebcadrl.training.output_location import OutputLocationCheck, output_location_problem
 
     a_file = tmp_path / "a_file"
@@ -307,9 +311,7 @@ def test_an_output_folder_that_cannot_be_made_is_refused_naming_the_key(tmp_path
     with pytest.raises(SystemExit, match=r"hydra\.sweep\.dir=.*a_file is a file, not a folder; choose"):
         OutputLocationCheck().on_multirun_start(config=sweep)
     # from the command line: one line naming the key, before Hydra's job runner would trace back
-    proc = train_cli(*TINY, f"hydra.run.dir={a_file}")
-    assert proc.returncode != 0 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines()[-1].startswith(f"ebcadrl: hydra.run.dir={a_file}: ")
+    assert refusal(capsys, *TINY, f"hydra.run.dir={a_file}").startswith(f"ebcadrl: hydra.run.dir={a_file}: ")
     assert a_file.read_text() == "not a folder"
 
 

@@ -13,6 +13,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from ebcadrl.config import CONF_DIR, MAX_DIRNAME, short_dirname
+from ebcadrl.report.cli import main as report_main
 from ebcadrl.wandb_offline import read_wandb_records
 from test_train import REPO
 
@@ -67,9 +68,7 @@ def test_a_two_by_two_sweep_and_its_sweep_table(reward_sweep, tmp_path):
     sweep, _ = reward_sweep
     check_sweep_jobs(sweep, 4, ("reward.collision.child", "reward.collision.bicycle"))
     out = tmp_path / "report"
-    proc = subprocess.run([sys.executable, "-m", "ebcadrl.report", str(sweep), "--out", str(out)],
-                          cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    report_main([str(sweep), "--out", str(out)])
     tables = list(out.glob("sweep*.md"))
     assert tables, sorted(p.name for p in out.iterdir())
     text = tables[0].read_text()

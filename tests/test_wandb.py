@@ -5,9 +5,6 @@ re-attaching to the training run; a 2 × 2 reward-weight sweep end to end."""
 from __future__ import annotations
 
 import csv
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -23,9 +20,11 @@ from ebcadrl.dashboard import (
     view_spec,
 )
 from ebcadrl.evaluate import log_key_prefix
+from ebcadrl.evaluate import main as evaluate_main
 from ebcadrl.training.wandb_run import hydra_metadata, run_identity, step_key, summary_op
 from ebcadrl.wandb_offline import OfflineRun, offline_runs
-from test_train import FAST, REPO, cli, finish
+from programs import run_program
+from test_train import FAST, cli, finish
 
 STEP_DROPPED = "less than the current step"  # W&B's warning when a row is logged behind its global step
 
@@ -56,7 +55,7 @@ def check_logged_phases(run: OfflineRun) -> None:
         assert all(step_key(key) in row for row in run.rows_with(key)), key
 
 
-def test_smoke_run_logs_axes_summary_config_media_table_and_model(tmp_path):
+def test_smoke_run_logs_axes_summary_config_media_table_and_model(tmp_path, monkeypatch):
     out = finish(cli("+experiment=smoke", "logger=wandb", "logger.mode=offline", *FAST,
                      f"hydra.run.dir={tmp_path}"), timeout=300)
     assert STEP_DROPPED not in out
@@ -99,11 +98,8 @@ def test_smoke_run_logs_axes_summary_config_media_table_and_model(tmp_path):
     assert model["files"] == ["best.pt"] and model["metadata"]["episode"] == int(val[best]["episode"])
 
     # evaluate log=true: logged into the same W&B run, as its evaluation (issue 21, item 9)
-    env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-m", "ebcadrl.evaluate", f"run={tmp_path}", "episodes=3",
-                           "progress=false", "log=true"], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=300)
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    run_program(evaluate_main, f"run={tmp_path}", "episodes=3", "progress=false", "log=true")
     runs = offline_runs(tmp_path)
     assert len(runs) == 2 and {r.run_id for r in runs} == {run.run_id}  # re-attached, no new run
     evaluation = next(r for r in runs if r.path != run.path)
