@@ -171,10 +171,10 @@ def test_a_sweep_runs_past_an_invalid_job_and_fails_at_its_end(launcher, tmp_pat
     from test_sweeps import wandb_run_groups
 
     extra = [] if launcher == "basic" else ["hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2",
-                                            "logger=wandb"]
+                                            "logger=wandb", "logger.video=false", "logger.log_model=false"]
     monkeypatch.setenv("WANDB_MODE", "offline")
     sweep = tmp_path / "sweep"
-    proc = train_cli("-m", *TINY, "algo.lr=0.001,-1,0.002", f"hydra.sweep.dir={sweep}", *extra)
+    proc = train_cli("-m", *TINY, *extra, "algo.lr=0.001,-1,0.002", f"hydra.sweep.dir={sweep}")
     assert proc.returncode == 1, (proc.stdout + proc.stderr)[-3000:]
     finished = sorted(p.parents[2] for p in sweep.glob("*/eval/test/metrics.json"))
     assert [p.name[:2] for p in finished] == ["0-", "2-"]  # the jobs before and after the invalid one ran

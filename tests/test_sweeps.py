@@ -77,7 +77,9 @@ def test_a_two_by_two_sweep_and_its_sweep_table(reward_sweep, tmp_path):
 
 def test_submitit_local_runs_each_job_in_its_own_dir_and_wandb_run(tmp_path):
     sweep = tmp_path / "sweep"
-    multirun(sweep, "hydra/launcher=submitit_local", sweep=("seed=0,1",))
+    # what W&B receives of each job is test_wandb's: here only that there is one run per job
+    multirun(sweep, "hydra/launcher=submitit_local", "logger.video=false", "logger.log_model=false",
+             sweep=("seed=0,1",))
     check_sweep_jobs(sweep, 2, ("seed",))
 
 

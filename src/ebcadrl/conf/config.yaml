@@ -25,8 +25,9 @@ hydra:
     chdir: false
     config:
       override_dirname:  # sweep job dirs are named after what defines the run, not how it was watched
-        exclude_keys: [logger, logger.log_model, trainer.progress, trainer.threads, trainer.device, resume,
-                       overwrite]
+        exclude_keys: [logger, logger.backend, logger.mode, logger.project, logger.group, logger.name,
+                       logger.video, logger.log_model, trainer.progress, trainer.threads, trainer.device,
+                       resume, overwrite]
   run:
     dir: outputs/${method}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
