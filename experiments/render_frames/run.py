@@ -45,8 +45,8 @@ def main() -> None:
         whole = whole_redraws(episode)
         t_whole = time.perf_counter() - start
         same = all(np.array_equal(a, b) for a, b in zip(kept, whole, strict=True))
-        print(f"render_frames {1e3 * t_kept / n:.1f} ms/frame, whole redraws {1e3 * t_whole / n:.1f} ms/frame "
-              f"({t_whole / t_kept:.2f}x), same pixels: {same}")
+        print(f"render_frames {1e3 * t_kept / n:.1f} ms/frame, whole redraws {1e3 * t_whole / n:.1f} "
+              f"ms/frame ({t_whole / t_kept:.2f}x), same pixels: {same}")
 
 
 if __name__ == "__main__":

@@ -160,8 +160,9 @@ class SceneDrawer:
 
     def frames(self) -> Iterator[np.ndarray]:
         """Every frame as ``[H, W, 3]`` uint8 RGB: the pixels of ``draw(k)`` and ``to_array()``, but what
-        lies under everything that moves (grid, ticks, walls, goals, legend) is drawn once and copied
-        back under each frame, which then draws only the artists from the lowest moving one up."""
+        lies under everything that moves (grid, ticks, walls, the entities' goals, legend) is drawn once
+        and copied back under each frame, which then draws only the artists from the lowest moving one
+        up."""
         canvas, front = self._canvas(), self._front()
         for artist in front:
             artist.set_animated(True)
