@@ -30,9 +30,6 @@ from ebcadrl.training.trainer import Trainer
 from ebcadrl.training.wandb_run import run_identity
 
 log = logging.getLogger(__name__)
-# what a forkserver imports before it forks a worker (worker_start_method): this module, whose
-# _worker_env each worker runs, and with it torch, torchrl and the simulator
-_WORKER_PRELOAD = (__name__,)
 
 
 def resolve_precisions(cfg: Config, device: torch.device) -> dict[str, dict[str, str]]:
@@ -77,11 +74,11 @@ def _worker_env(cfg: Config, num_envs: int, threads: int) -> CrowdNavEnv:
 def worker_start_method() -> str:
     """How a ``ParallelEnv`` starts its workers: ``forkserver`` where the platform has it, else ``spawn``.
     Both start them from a clean interpreter (never a fork of this threaded one), but a forkserver imports
-    torch and the simulator once per process (``_WORKER_PRELOAD``) and forks every later worker from
-    that, where ``spawn`` imports them again in each worker."""
+    torch and the simulator once per process and forks every later worker from that, where ``spawn``
+    imports them again in each worker."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return "spawn"
-    multiprocessing.set_forkserver_preload(list(_WORKER_PRELOAD))
+    multiprocessing.set_forkserver_preload([__name__])  # _worker_env's module, and with it torch and torchrl
     return "forkserver"
 
 
