@@ -1,5 +1,5 @@
-"""A Hydra program (``ebcadrl.evaluate``, ``ebcadrl.render``) run in this process, as its console script
-runs it, without a fresh interpreter's start (torch's import)."""
+"""A Hydra program (``ebcadrl.train``, ``ebcadrl.evaluate``, ``ebcadrl.render``) run in this process, as its
+console script runs it, without a fresh interpreter's start (torch's import)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import logging
 import sys
 from collections.abc import Callable
 
+import pytest
 from hydra.core.global_hydra import GlobalHydra
 
 
@@ -23,3 +24,13 @@ def run_program(main: Callable[[], None], *argv: str) -> None:
         root.handlers[:] = handlers
         root.setLevel(level)
         GlobalHydra.instance().clear()
+
+
+def refusal(main: Callable[[], None], *argv: str, prefix: str = "") -> str:
+    """The one line ``main`` (run by ``run_program``) refuses ``argv`` with: its exit message, which the
+    interpreter prints last; it must start with ``prefix``."""
+    with pytest.raises(SystemExit) as refused:
+        run_program(main, *argv)
+    message = str(refused.value.code)
+    assert message.startswith(prefix) and "\n" not in message, message
+    return message

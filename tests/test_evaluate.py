@@ -26,6 +26,7 @@ from ebcadrl.evaluate import (
 from ebcadrl.metrics import CSV_COLUMNS, read_episodes_csv
 from ebcadrl.training.builders import make_value_network, resolve_precisions
 from ebcadrl.training.policy_sources import config_overrides, resolve_source
+from programs import refusal as program_refusal
 from programs import run_program
 
 # A scene of one entity per type, short episodes, a small SARL: every evaluation here takes < 1 s.
@@ -71,11 +72,7 @@ def evaluate(*argv: str) -> None:
 
 def refusal(*argv: str) -> str:
     """The one line that ``ebcadrl-evaluate`` refuses ``argv`` with."""
-    with pytest.raises(SystemExit) as refused:
-        evaluate(*argv)
-    message = str(refused.value.code)
-    assert message.startswith("ebcadrl.evaluate: ") and "\n" not in message, message
-    return message
+    return program_refusal(main, *argv, prefix="ebcadrl.evaluate: ")
 
 
 def hydra_refusal(capsys, *argv: str) -> str:

@@ -21,6 +21,7 @@ from ebcadrl.training.wandb_run import log_episode_video
 from ebcadrl.viz.drawing import FRAME_DPI, FRAME_SIZE_IN, SNAPSHOT_DPI, SceneDrawer, render_frames
 from ebcadrl.viz.episode import episode_from_steps, record_episode
 from ebcadrl.wandb_offline import offline_runs
+from programs import refusal as program_refusal
 from programs import run_program
 from test_evaluate import TINY_OVERRIDES, make_tiny_run
 
@@ -110,11 +111,7 @@ def test_cli_writes_png_gif_and_mp4(tiny_run, tmp_path, monkeypatch):
 
 def refusal(*argv: str) -> str:
     """The one line that ``ebcadrl-render`` refuses ``argv`` with (as ``ebcadrl-evaluate`` does)."""
-    with pytest.raises(SystemExit) as refused:
-        run_program(main, *argv)
-    message = str(refused.value.code)
-    assert message.startswith("ebcadrl.render: ") and "\n" not in message, message
-    return message
+    return program_refusal(main, *argv, prefix="ebcadrl.render: ")
 
 
 def test_it_prints_a_header_then_the_outcome_then_the_files(tiny_run, tmp_path, capsys):

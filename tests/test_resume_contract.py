@@ -24,6 +24,7 @@ from ebcadrl.train import main as train_main
 from ebcadrl.train import run
 from ebcadrl.training.run_dir import RunDirError, prepare_run_dir, record_launch, record_run
 from ebcadrl.training.trainer import TrainingDiverged
+from programs import refusal as program_refusal
 from programs import run_program
 from test_train import REPO
 
@@ -51,10 +52,8 @@ def train_cli(*args: str) -> subprocess.CompletedProcess:
 def refusal(capsys, *args: str) -> str:
     """The one line ``ebcadrl.train`` refuses ``args`` with, run in this process as its console script
     runs it (the exit message is what the interpreter prints last); nothing is traced back."""
-    with pytest.raises(SystemExit) as refused:
-        run_program(train_main, *args)
-    message = str(refused.value.code)
-    assert "\n" not in message and "Traceback" not in capsys.readouterr().err, message
+    message = program_refusal(train_main, *args)
+    assert "Traceback" not in capsys.readouterr().err, message
     return message
 
 

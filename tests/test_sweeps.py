@@ -94,6 +94,18 @@ def test_launcher_presets_compose():
         assert local.hydra.launcher.n_jobs == 2
 
 
+def test_no_logger_key_names_a_sweep_job_dir():
+    """Every key of ``LoggerConfig`` (how a run is watched) is left out of the job dirs' names."""
+    from dataclasses import fields
+
+    from ebcadrl.config import LoggerConfig
+
+    with initialize_config_dir(version_base="1.3", config_dir=CONF_DIR):
+        cfg = compose(config_name="config", return_hydra_config=True)
+    excluded = set(cfg.hydra.job.config.override_dirname.exclude_keys)
+    assert {"logger"} | {f"logger.{f.name}" for f in fields(LoggerConfig)} <= excluded
+
+
 def test_optuna_sweeper_maximises_validation_ws(tmp_path):
     """``hydra/sweeper=optuna_ws``: each trial samples the reward weights in their ranges and reports the
     job's best validation WS; the study's best value is the best of those."""
